@@ -1,0 +1,25 @@
+"""Contact with rigid obstacles."""
+
+from .obstacles import (
+    AbstractObstacle,
+    Cone,
+    Constriction,
+    FlatPunch,
+    Pipette,
+    Plane,
+    Sphere,
+    Translated,
+    Union,
+)
+
+__all__ = [
+    "AbstractObstacle",
+    "Plane",
+    "FlatPunch",
+    "Sphere",
+    "Cone",
+    "Pipette",
+    "Constriction",
+    "Translated",
+    "Union",
+]

@@ -1,0 +1,96 @@
+"""Energies of one element and one boundary edge; the assembler lifts them to the mesh by vmap.
+
+The mixed Q9/P1 element carries the Lagrangian (per unit reference volume, Pa)
+
+    L = W_iso(F) + p (J - 1) - p^2 / (2 kappa),
+
+stationary in the displacement and in the element pressure p (the mean Cauchy stress times J,
+tension positive). With 1/kappa = 0 the constraint J = 1 is exact in the P1 sense.
+"""
+
+import jax
+import jax.numpy as jnp
+
+from .element import Q9P1
+from .kinematics import deformation_gradient, ring_measure
+
+ELEMENT = Q9P1.make()
+
+
+def _gauss_point_geometry(X_e):
+    """Reference radius, reference Jacobian and its inverse at the volume quadrature points."""
+    N = jnp.asarray(ELEMENT.N)
+    dN = jnp.asarray(ELEMENT.dN)
+    R = N @ X_e[:, 0]
+    J0 = jnp.einsum("ai,qaj->qij", X_e, dN)  # d(R,Z)/d(xi,eta)
+    return R, J0, jnp.linalg.det(J0), jnp.linalg.inv(J0)
+
+
+def element_deformation(x_e, X_e):
+    """Deformation gradients (nq, 3, 3) and reference volumes dV0 (nq,) (um^3) of one element.
+
+    x_e, X_e: (9, 2) current and reference nodal positions (um).
+    """
+    dN = jnp.asarray(ELEMENT.dN)
+    N = jnp.asarray(ELEMENT.N)
+    R, J0, detJ0, J0inv = _gauss_point_geometry(X_e)
+    dx_dxi = jnp.einsum("ai,qaj->qij", x_e, dN)
+    grad_x = jnp.einsum("qij,qjk->qik", dx_dxi, J0inv)
+    r = N @ x_e[:, 0]
+    F = jax.vmap(deformation_gradient)(grad_x, r, R)
+    dV0 = jnp.asarray(ELEMENT.weights) * detJ0 * ring_measure(R)
+    return F, dV0
+
+
+def element_lagrangian(x_e, p_e, X_e, material):
+    """Mixed Lagrangian (pJ = pN um) of one element; ``p_e`` (3,) pressure coefficients (Pa)."""
+    F, dV0 = element_deformation(x_e, X_e)
+    p = jnp.asarray(ELEMENT.P) @ p_e
+    J = jnp.linalg.det(F)
+    w_iso = jax.vmap(material.isochoric_energy)(F)
+    density = w_iso + p * (J - 1.0) - 0.5 * material.inverse_bulk_modulus * p * p
+    return jnp.sum(density * dV0)
+
+
+def element_volume(x_e, X_e):
+    """Current volume (um^3) of the ring swept by one element."""
+    F, dV0 = element_deformation(x_e, X_e)
+    return jnp.sum(jnp.linalg.det(F) * dV0)
+
+
+def edge_area(x_b):
+    """Area (um^2) of the surface of revolution swept by one 3-node edge ``x_b`` (3, 2)."""
+    N = jnp.asarray(ELEMENT.edge_N)
+    dN = jnp.asarray(ELEMENT.edge_dN)
+    tangent = dN @ x_b
+    length = jnp.sqrt(jnp.sum(tangent * tangent, axis=-1))
+    return jnp.sum(jnp.asarray(ELEMENT.edge_weights) * ring_measure(N @ x_b[:, 0]) * length)
+
+
+def edge_swept_volume(x_b):
+    """Contribution pi * int r^2 dz (um^3) of one edge to the volume of revolution enclosed by
+    a closed, counter-clockwise meridian boundary (Green's theorem); edges on the axis add 0.
+    """
+    N = jnp.asarray(ELEMENT.edge_N)
+    dN = jnp.asarray(ELEMENT.edge_dN)
+    r = N @ x_b[:, 0]
+    dz = dN @ x_b[:, 1]
+    return jnp.pi * jnp.sum(jnp.asarray(ELEMENT.edge_weights) * r * r * dz)
+
+
+def edge_contact_weights(X_b):
+    """Reference tributary areas (um^2) of the three nodes of an edge for node-based contact.
+
+    Simpson weights (1/6, 4/6, 1/6) of the reference edge length times 2*pi*R at the node; on
+    the axis R is replaced by L/8 so that the pole node keeps a small disc of its own.
+    """
+    dN = jnp.asarray(ELEMENT.edge_dN)
+    tangent = dN @ X_b
+    L = jnp.sum(jnp.asarray(ELEMENT.edge_weights) * jnp.sqrt(jnp.sum(tangent * tangent, axis=-1)))
+    R_eff = jnp.maximum(X_b[:, 0], L / 8.0)
+    return jnp.array([1.0, 4.0, 1.0]) / 6.0 * L * ring_measure(R_eff)
+
+
+def penalty_energy(gap, stiffness):
+    """One-sided quadratic contact potential (pN um) per unit area: k/2 gap^2 where gap <= 0."""
+    return 0.5 * stiffness * jnp.where(gap <= 0.0, gap * gap, 0.0)

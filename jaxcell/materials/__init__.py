@@ -1,0 +1,5 @@
+"""Constitutive models: strain-energy densities written once, pointwise."""
+
+from .hyperelastic import AbstractMaterial, MooneyRivlin, NeoHookean, bulk_compliance
+
+__all__ = ["AbstractMaterial", "MooneyRivlin", "NeoHookean", "bulk_compliance"]

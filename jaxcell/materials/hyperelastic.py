@@ -1,0 +1,94 @@
+"""Hyperelastic strain-energy densities (Pa = pN/um^2, per unit reference volume).
+
+Each material gives the isochoric energy W(F) of the modified invariants of C = F^T F; the
+volumetric part enters the mixed element as p (J - 1) - p^2 / (2 kappa), so that kappa = inf
+(Poisson ratio 0.5) is exact incompressibility, with p the Lagrange multiplier.
+"""
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from .._validate import check_positive, check_range
+
+
+def bulk_compliance(shear_modulus, poisson_ratio):
+    """1 / kappa (1/Pa) from the small-strain shear modulus (Pa) and Poisson ratio (-1, 0.5]."""
+    return 3.0 * (1.0 - 2.0 * poisson_ratio) / (2.0 * shear_modulus * (1.0 + poisson_ratio))
+
+
+def _isochoric_invariants(F):
+    J = jnp.linalg.det(F)
+    C = F.T @ F
+    i1 = jnp.trace(C)
+    i2 = 0.5 * (i1 * i1 - jnp.trace(C @ C))
+    # J**(-2/3) is NaN for an inverted point (J < 0): the Newton line search rejects such steps.
+    return J ** (-2.0 / 3.0) * i1, J ** (-4.0 / 3.0) * i2
+
+
+class AbstractMaterial(eqx.Module):
+    """A nearly or exactly incompressible hyperelastic material."""
+
+    @abc.abstractmethod
+    def isochoric_energy(self, F):
+        """Isochoric strain-energy density (Pa) at the 3x3 deformation gradient ``F``."""
+
+    @property
+    @abc.abstractmethod
+    def shear_modulus(self):
+        """Small-strain shear modulus G (Pa)."""
+
+    @property
+    @abc.abstractmethod
+    def inverse_bulk_modulus(self):
+        """1 / kappa (1/Pa); zero when exactly incompressible."""
+
+
+class NeoHookean(AbstractMaterial):
+    """Neo-Hookean solid: W = G/2 (I1_bar - 3). ``G`` in Pa, ``nu`` in (-1, 0.5]."""
+
+    G: jnp.ndarray = eqx.field(converter=jnp.asarray)
+    nu: jnp.ndarray = eqx.field(converter=jnp.asarray, default=0.5)
+
+    def __check_init__(self):
+        check_positive("G", self.G, unit="Pa")
+        check_range("nu", self.nu, -1.0, 0.5, low_open=True)
+
+    def isochoric_energy(self, F):
+        i1, _ = _isochoric_invariants(F)
+        return 0.5 * self.G * (i1 - 3.0)
+
+    @property
+    def shear_modulus(self):
+        return self.G
+
+    @property
+    def inverse_bulk_modulus(self):
+        return bulk_compliance(self.G, self.nu)
+
+
+class MooneyRivlin(AbstractMaterial):
+    """Mooney-Rivlin solid: W = C10 (I1_bar - 3) + C01 (I2_bar - 3); G = 2 (C10 + C01) (Pa)."""
+
+    C10: jnp.ndarray = eqx.field(converter=jnp.asarray)
+    C01: jnp.ndarray = eqx.field(converter=jnp.asarray)
+    nu: jnp.ndarray = eqx.field(converter=jnp.asarray, default=0.5)
+
+    def __check_init__(self):
+        check_range("C10", self.C10, 0.0, float("inf"), unit="Pa")
+        check_range("C01", self.C01, 0.0, float("inf"), unit="Pa")
+        check_positive("C10 + C01", self.C10 + self.C01, unit="Pa")
+        check_range("nu", self.nu, -1.0, 0.5, low_open=True)
+
+    def isochoric_energy(self, F):
+        i1, i2 = _isochoric_invariants(F)
+        return self.C10 * (i1 - 3.0) + self.C01 * (i2 - 3.0)
+
+    @property
+    def shear_modulus(self):
+        return 2.0 * (self.C10 + self.C01)
+
+    @property
+    def inverse_bulk_modulus(self):
+        return bulk_compliance(self.shear_modulus, self.nu)

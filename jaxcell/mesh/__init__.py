@@ -1,0 +1,34 @@
+"""Axisymmetric Q9 meshes in the (r, z) plane, um: container, generators, quality checks, I/O."""
+
+from .io import from_meshio, read_mesh, to_meshio, write_mesh
+from .quality import (
+    MeshQualityError,
+    QualityReport,
+    aspect_ratios,
+    check_quality,
+    element_areas,
+    element_jacobians,
+    jacobian_ratios,
+    nodal_jacobians,
+    quality_report,
+)
+from .structured import Mesh, half_disc, rectangle
+
+__all__ = [
+    "Mesh",
+    "MeshQualityError",
+    "QualityReport",
+    "aspect_ratios",
+    "check_quality",
+    "element_areas",
+    "element_jacobians",
+    "from_meshio",
+    "half_disc",
+    "jacobian_ratios",
+    "nodal_jacobians",
+    "quality_report",
+    "read_mesh",
+    "rectangle",
+    "to_meshio",
+    "write_mesh",
+]

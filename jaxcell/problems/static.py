@@ -1,0 +1,309 @@
+"""A hyperelastic cell with cortical tension pushed by rigid, frictionless obstacles, solved
+quasi-statically over a load parameter (0 -> 1) with adaptive load steps and cut-back.
+
+Energy (pJ = pN um):
+
+    Pi(u, p; load) = sum_e L_e(u, p) + gamma * Area(u) + sum_i sum_a w_a k/2 <-g_i(x_a)>^2
+
+with g_i the signed distance to obstacle i translated by ``travel_i * load`` along z. The
+contact term is a node-based one-sided quadratic penalty (see docs/contact in the README).
+"""
+
+from typing import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._validate import ParameterError, check_nonnegative, check_positive
+from ..fem import forms
+from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
+from ..materials import AbstractMaterial
+from ..solvers.newton import RESULTS, Newton, SolverError, continuation_solve
+
+
+class StaticProblem(eqx.Module):
+    """Discretised static problem. Float leaves are differentiable inputs; integer leaves
+    (connectivity, sparsity pattern) are passed to jitted functions as arguments."""
+
+    reference_nodes: jax.Array  # (n_nodes, 2) um
+    elements: jax.Array  # (n_el, 9)
+    surface_edges: jax.Array  # (n_s, 3) free (tension / contact) surface, CCW
+    material: AbstractMaterial
+    tension: jax.Array  # gamma, pN/um
+    obstacles: tuple
+    travel: jax.Array  # (n_obs,) z displacement of each obstacle at load 1, um
+    contact_stiffness: jax.Array  # pN/um^3
+    dirichlet_dofs: jax.Array  # (n_dir,)
+    dirichlet_values: jax.Array  # (n_dir,) prescribed displacement at load 1, um
+    pattern: SparsityPattern
+    force_scale: jax.Array  # pN, sets the Newton tolerance
+
+    @classmethod
+    def build(
+        cls,
+        mesh,
+        material: AbstractMaterial,
+        *,
+        tension=0.0,
+        obstacles: Sequence = (),
+        travel: Sequence = (),
+        fixed: Sequence = (),
+        symmetry_axis: bool = True,
+        surface_tags: Sequence[str] = ("surface",),
+        penalty_factor: float = 1.0e3,
+        overlap_tolerance: float = 1.0e-3,
+    ) -> "StaticProblem":
+        """Build from a ``Mesh``.
+
+        fixed: (node, component, value_at_load_1) prescribed displacements (component 0 = r,
+        1 = z). With ``symmetry_axis`` the radial displacement of nodes on r = 0 is zero.
+        penalty_factor: contact stiffness k = factor * (G + 2 gamma / L) / h_min, with L the
+        body size and h_min the smallest node spacing; penetration is about p / k.
+        """
+        check_nonnegative("tension", tension, unit="pN/um")
+        check_positive("penalty_factor", penalty_factor)
+        obstacles = tuple(obstacles)
+        travel = tuple(travel) if len(travel) else (0.0,) * len(obstacles)
+        if len(travel) != len(obstacles):
+            raise ParameterError(
+                f"travel has {len(travel)} entries but there are {len(obstacles)} obstacles"
+            )
+        nodes = np.asarray(mesh.nodes, dtype=float)
+        elements = np.asarray(mesh.elements, dtype=np.int64)
+        surface = np.concatenate([mesh.edges_tagged(t) for t in surface_tags], axis=0).astype(np.int64)
+        n_nodes = nodes.shape[0]
+        n_dofs = 2 * n_nodes + 3 * elements.shape[0]
+
+        dir_dofs, dir_vals = [], []
+        if symmetry_axis:
+            axis = np.asarray(mesh.axis_nodes, dtype=np.int64)
+            dir_dofs += list(2 * axis)
+            dir_vals += [0.0] * len(axis)
+        for node, comp, value in fixed:
+            dir_dofs.append(2 * int(node) + int(comp))
+            dir_vals.append(float(value))
+        dir_dofs = np.asarray(dir_dofs, dtype=np.int64)
+        dir_vals = np.asarray(dir_vals, dtype=float)
+        dir_dofs, first = np.unique(dir_dofs, return_index=True)
+        dir_vals = dir_vals[first]
+
+        pattern = SparsityPattern.build(
+            element_dofs(elements, n_nodes), edge_dofs(surface), n_dofs, dir_dofs
+        )
+        size = float(np.ptp(nodes, axis=0).max())
+        h_min = float(mesh.min_edge_length())
+        G = float(material.shear_modulus)
+        modulus = G + 2.0 * float(tension) / size
+        stiffness = penalty_factor * modulus / h_min
+
+        for i, (obs, dz) in enumerate(zip(obstacles, travel)):
+            gap = np.asarray(jax.vmap(obs.signed_distance)(jnp.asarray(nodes)))
+            worst = int(np.argmin(gap))
+            if gap[worst] < -overlap_tolerance * h_min:
+                raise ParameterError(
+                    f"obstacles[{i}] ({type(obs).__name__}) overlaps the undeformed cell: node "
+                    f"{worst} at (r, z) = ({nodes[worst, 0]:.4g}, {nodes[worst, 1]:.4g}) um is "
+                    f"{-gap[worst]:.3g} um inside it; move it so that the gap is >= 0"
+                )
+
+        return cls(
+            reference_nodes=jnp.asarray(nodes),
+            elements=jnp.asarray(elements, jnp.int32),
+            surface_edges=jnp.asarray(surface, jnp.int32),
+            material=material,
+            tension=jnp.asarray(tension, dtype=float),
+            obstacles=obstacles,
+            travel=jnp.asarray(travel, dtype=float),
+            contact_stiffness=jnp.asarray(stiffness),
+            dirichlet_dofs=jnp.asarray(dir_dofs, jnp.int32),
+            dirichlet_values=jnp.asarray(dir_vals),
+            pattern=pattern,
+            force_scale=jnp.asarray(modulus * size * size),
+        )
+
+    # -- sizes and unpacking -------------------------------------------------------------
+    @property
+    def n_nodes(self) -> int:
+        return self.reference_nodes.shape[0]
+
+    @property
+    def n_dofs(self) -> int:
+        return self.pattern.n_dofs
+
+    def split(self, x):
+        """Displacements (n_nodes, 2) um and element pressures (n_el, 3) Pa from the unknowns."""
+        n_u = 2 * self.n_nodes
+        return x[:n_u].reshape(-1, 2), x[n_u:].reshape(-1, 3)
+
+    def zeros(self):
+        return jnp.zeros(self.n_dofs)
+
+    # -- energies -------------------------------------------------------------------------
+    def _edge_energy(self, x_b, X_b, load):
+        e = self.tension * forms.edge_area(x_b)
+        if self.obstacles:
+            w = forms.edge_contact_weights(X_b)
+            for obs, dz in zip(self.obstacles, self.travel):
+                gap = jax.vmap(obs.translated(dz * load).signed_distance)(x_b)
+                e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness))
+        return e
+
+    def energy(self, x, load):
+        """Total Lagrangian Pi (pJ) at unknowns ``x`` and load parameter ``load``."""
+        u, p = self.split(x)
+        X = self.reference_nodes
+        pos = X + u
+        vol = jax.vmap(forms.element_lagrangian, in_axes=(0, 0, 0, None))(
+            pos[self.elements], p, X[self.elements], self.material
+        )
+        surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None))(
+            pos[self.surface_edges], X[self.surface_edges], load
+        )
+        return jnp.sum(vol) + jnp.sum(surf)
+
+    def contact_energy(self, x, load, shifts):
+        """Contact energy with obstacle i moved by ``shifts[i]`` (um) beyond its load travel."""
+        u, _ = self.split(x)
+        X = self.reference_nodes
+        pos = (X + u)[self.surface_edges]
+        w = jax.vmap(forms.edge_contact_weights)(X[self.surface_edges])
+        e = 0.0
+        for obs, dz, s in zip(self.obstacles, self.travel, shifts):
+            gap = jax.vmap(jax.vmap(obs.translated(dz * load + s).signed_distance))(pos)
+            e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness))
+        return e
+
+    # -- system interface for the Newton solver --------------------------------------------
+    def _dirichlet_mask(self):
+        return jnp.zeros(self.n_dofs, bool).at[self.dirichlet_dofs].set(True)
+
+    def prescribed(self, load):
+        return self.dirichlet_values * load
+
+    def full_residual(self, x, load):
+        """Energy gradient (pN) with the Dirichlet rows replaced by x - x_prescribed (um)."""
+        r = jax.grad(self.energy)(x, load)
+        return r.at[self.dirichlet_dofs].set(x[self.dirichlet_dofs] - self.prescribed(load))
+
+    def full_jacobian(self, x, load):
+        """Values of the tangent on ``pattern`` (element and edge Hessians by autodiff)."""
+        u, p = self.split(x)
+        X = self.reference_nodes
+        pos = X + u
+
+        def elem(z, X_e):
+            return forms.element_lagrangian(z[:18].reshape(9, 2), z[18:], X_e, self.material)
+
+        def edge(z, X_b):
+            return self._edge_energy(z.reshape(3, 2), X_b, load)
+
+        z_e = jnp.concatenate([pos[self.elements].reshape(-1, 18), p], axis=1)
+        k_e = jax.vmap(jax.hessian(elem))(z_e, X[self.elements])
+        z_b = pos[self.surface_edges].reshape(-1, 6)
+        k_b = jax.vmap(jax.hessian(edge))(z_b, X[self.surface_edges])
+        return self.pattern.assemble(k_e, k_b)
+
+    def residual_tolerance(self):
+        return 1e-10 * self.force_scale
+
+    # -- outputs ----------------------------------------------------------------------------
+    def contact_forces(self, x, load):
+        """Axial force (pN) exerted by the cell on each obstacle (positive along +z)."""
+        shifts = jnp.zeros(len(self.obstacles))
+        return -jax.grad(self.contact_energy, argnums=2)(x, load, shifts)
+
+    def gaps(self, x, load):
+        """(n_obs, n_surface_nodes) signed distances (um) of the surface nodes to each obstacle."""
+        u, _ = self.split(x)
+        nodes = jnp.unique(np.asarray(self.surface_edges).ravel())
+        pos = self.reference_nodes[nodes] + u[nodes]
+        return jnp.stack(
+            [jax.vmap(o.translated(dz * load).signed_distance)(pos) for o, dz in zip(self.obstacles, self.travel)]
+        ) if self.obstacles else jnp.zeros((0, nodes.shape[0]))
+
+    def volume(self, x):
+        """Current volume (um^3) of the cell, from det F at the quadrature points."""
+        u, _ = self.split(x)
+        pos = self.reference_nodes + u
+        return jnp.sum(jax.vmap(forms.element_volume)(pos[self.elements], self.reference_nodes[self.elements]))
+
+    def min_jacobian(self, x):
+        """Smallest det F over all quadrature points."""
+        u, _ = self.split(x)
+        pos = self.reference_nodes + u
+        F, _ = jax.vmap(forms.element_deformation)(pos[self.elements], self.reference_nodes[self.elements])
+        return jnp.min(jnp.linalg.det(F))
+
+
+class StaticSolution(eqx.Module):
+    """Solutions at the requested loads, with solver statistics."""
+
+    loads: jax.Array  # (n,)
+    x: jax.Array  # (n, n_dofs)
+    result: jax.Array  # (n,) RESULTS codes
+    steps: jax.Array  # (n,) accepted load sub-steps to reach each load
+    iterations: jax.Array  # (n,) total Newton iterations
+    residual_norm: jax.Array  # (n,) pN
+
+    @property
+    def succeeded(self):
+        return jnp.all(self.result == RESULTS.successful._value)
+
+
+def solve_static(
+    problem: StaticProblem,
+    loads,
+    *,
+    x0=None,
+    solver: Newton = Newton(),
+    max_cutbacks: int = 12,
+    min_fraction: float = 1.0 / 4096,
+    throw: bool = True,
+) -> StaticSolution:
+    """Solve at each load in ``loads`` (increasing), continuing from the previous solution.
+
+    Between two requested loads the step is cut back (halved) when Newton fails and grown
+    again after success. The solution at each requested load is differentiable (implicit
+    function theorem) in the problem's float leaves and the loads. With ``throw`` a failure
+    raises ``SolverError`` naming the load, the step and the residual; otherwise inspect
+    ``StaticSolution.result``.
+    """
+    loads = jnp.asarray(loads, dtype=float)
+    x0 = problem.zeros() if x0 is None else x0
+    x0 = x0.at[problem.dirichlet_dofs].set(problem.prescribed(0.0))
+
+    def step(carry, load):
+        x, lam0, failed = carry
+        x_new, code, steps, iters, norm = continuation_solve(
+            problem, load, x, lam0, solver=solver, max_cutbacks=max_cutbacks, min_fraction=min_fraction
+        )
+        # After a failure the later loads are not attempted from a wrong state.
+        code = jnp.where(failed, RESULTS.cutback_exhausted._value, code)
+        ok = code == RESULTS.successful._value
+        x_next = jnp.where(ok, jax.lax.stop_gradient(x_new), x)
+        return (x_next, jnp.where(ok, load, lam0), failed | ~ok), (x_new, code, steps, iters, norm)
+
+    _, (xs, codes, steps, iters, norms) = jax.lax.scan(step, (x0, jnp.array(0.0), jnp.array(False)), loads)
+    sol = StaticSolution(loads, xs, codes, steps, iters, norms)
+    if throw:
+        sol = _raise_if_failed(sol)
+    return sol
+
+
+def _raise_if_failed(sol: StaticSolution) -> StaticSolution:
+    if isinstance(sol.result, jax.core.Tracer):
+        bad = sol.result != RESULTS.successful._value
+        xs = eqx.error_if(sol.x, jnp.any(bad), "solve_static failed: Newton did not converge at some load step")
+        return eqx.tree_at(lambda s: s.x, sol, xs)
+    codes = np.asarray(sol.result)
+    bad = np.flatnonzero(codes != RESULTS.successful._value)
+    if bad.size:
+        i = int(bad[0])
+        raise SolverError(
+            f"solve_static failed at load {float(sol.loads[i]):.6g} (requested step {i}): "
+            f"{RESULTS._index_to_message[int(codes[i])]}; "
+            f"residual norm {float(sol.residual_norm[i]):.3e} pN after {int(sol.iterations[i])} Newton iterations"
+        )
+    return sol

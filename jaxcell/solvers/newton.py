@@ -1,0 +1,184 @@
+"""Newton's method with a backtracking line search, inside ``jit`` (``lax.while_loop`` with a
+fixed iteration cap), and the implicit-function-theorem derivative of its root.
+
+A *system* is any object with
+
+- ``full_residual(x, load) -> (n,)``: the residual (Dirichlet rows read x - x_prescribed),
+- ``full_jacobian(x, load) -> (nnz,)``: the values of its Jacobian on ``system.pattern``,
+- ``residual_tolerance() -> scalar``: the absolute residual norm (pN) counted as converged.
+
+``root_solve`` is differentiable in every floating-point leaf of the system (materials,
+geometry, obstacles) and in the load; the guess carries no derivative. Gradients cost one
+extra (transposed) sparse solve at the root; Newton is never unrolled.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .linear import KLU, AbstractLinearSolver
+
+
+class RESULTS(eqx.Enumeration):
+    """Outcome of a solve."""
+
+    successful = ""
+    max_iterations = "Newton's method did not converge within its iteration limit"
+    nonfinite = "the residual became non-finite (NaN or inf)"
+    inverted_element = "an element is inverted (det F <= 0 at a quadrature point)"
+    cutback_exhausted = "the load step was cut back to its minimum and Newton still failed"
+
+
+class SolverError(RuntimeError):
+    """A solve failed; the message says where (load or time, step, residual) and why."""
+
+
+class Newton(eqx.Module):
+    """Newton strategy. ``rtol`` scales the system's tolerance; caps are static."""
+
+    rtol: float = 1.0
+    max_iterations: int = eqx.field(static=True, default=30)
+    max_backtracks: int = eqx.field(static=True, default=10)
+    linear_solver: AbstractLinearSolver = KLU()
+
+
+def _merit(r):
+    m = jnp.sum(r * r)
+    return jnp.where(jnp.isfinite(m), m, jnp.inf)
+
+
+def newton_iterate(system, x0, load, solver: Newton):
+    """Run Newton from ``x0``; returns (x, result, iterations, residual_norm). No derivatives."""
+    tol = solver.rtol * system.residual_tolerance()
+    r0 = system.full_residual(x0, load)
+
+    def cond(state):
+        _, r, k, done, failed = state
+        return (~done) & (~failed) & (k < solver.max_iterations)
+
+    def body(state):
+        x, r, k, _, _ = state
+        values = system.full_jacobian(x, load)
+        dx = -solver.linear_solver.solve(system.pattern, values, r)
+        m0 = _merit(r)
+
+        def ls_cond(ls):
+            alpha, m_new, _, j = ls
+            return (m_new > (1.0 - 1e-4 * alpha) * m0) & (j < solver.max_backtracks)
+
+        def ls_body(ls):
+            alpha, _, _, j = ls
+            alpha = jnp.where(j == 0, 1.0, 0.5 * alpha)
+            r_new = system.full_residual(x + alpha * dx, load)
+            return alpha, _merit(r_new), r_new, j + 1
+
+        alpha, m_new, r_new, _ = jax.lax.while_loop(
+            ls_cond, ls_body, (jnp.array(1.0), jnp.array(jnp.inf), r, jnp.array(0))
+        )
+        accepted = jnp.isfinite(m_new)
+        # Near round-off the merit may stall; accept the full step only if it is finite.
+        x_new = jnp.where(accepted, x + alpha * dx, x)
+        r_new = jnp.where(accepted, r_new, r)
+        norm = jnp.sqrt(_merit(r_new))
+        done = norm <= tol
+        failed = ~accepted | ~jnp.all(jnp.isfinite(dx))
+        return x_new, r_new, k + 1, done, failed
+
+    norm0 = jnp.sqrt(_merit(r0))
+    state = (x0, r0, jnp.array(0), norm0 <= tol, ~jnp.isfinite(norm0))
+    x, r, k, done, failed = jax.lax.while_loop(cond, body, state)
+    norm = jnp.sqrt(_merit(r))
+    result = RESULTS.where(
+        done,
+        RESULTS.successful,
+        RESULTS.where(failed | ~jnp.isfinite(norm), RESULTS.nonfinite, RESULTS.max_iterations),
+    )
+    return x, result, k, norm
+
+
+def implicit_tangent(system, x, load, t_system, t_load, linear_solver):
+    """dx*/d(system, load) applied to tangents, at a root x*: solve J dx = -dR (IFT)."""
+    x = jax.lax.stop_gradient(x)
+    _, dres = eqx.filter_jvp(lambda s, l: s.full_residual(x, l), (system, load), (t_system, t_load))
+    values = system.full_jacobian(x, load)
+    return -linear_solver.solve(system.pattern, values, dres)
+
+
+def _float0_like(a):
+    return np.zeros(np.shape(a), dtype=jax.dtypes.float0)
+
+
+@eqx.filter_custom_jvp
+def root_solve(system, load, x0, *, solver: Newton):
+    """Root x* of ``system.full_residual(., load)`` from the guess ``x0``.
+
+    Returns (x*, result code, iterations, residual_norm); x* is differentiable by the implicit
+    function theorem with respect to ``system`` and ``load``.
+    """
+    x, result, k, norm = newton_iterate(system, jax.lax.stop_gradient(x0), load, solver)
+    return x, result._value, k, norm
+
+
+@root_solve.def_jvp
+def _root_solve_jvp(primals, tangents, *, solver):
+    system, load, x0 = primals
+    t_system, t_load, _ = tangents
+    x, code, k, norm = root_solve(system, load, x0, solver=solver)
+    dx = implicit_tangent(system, x, load, t_system, t_load, solver.linear_solver)
+    return (x, code, k, norm), (dx, _float0_like(code), _float0_like(k), jnp.zeros_like(norm))
+
+
+@eqx.filter_custom_jvp
+def continuation_solve(system, load, x_start, load_start, *, solver: Newton, max_cutbacks: int, min_fraction: float):
+    """Root at ``load`` reached from a root ``x_start`` at ``load_start`` by adaptive sub-steps.
+
+    A failed Newton solve halves the sub-step (cut-back); a success doubles it again. Returns
+    (x, result code, accepted sub-steps, Newton iterations, residual norm). Only the final root
+    is differentiated (implicit function theorem), never the path to it.
+    """
+    system = jax.lax.stop_gradient(system)
+    load = jax.lax.stop_gradient(load)
+    span = load - load_start
+    ok_code = RESULTS.successful._value
+
+    def cond(s):
+        _, lam, _, _, code, _, _, _ = s
+        return ((lam < 1.0) & (code == ok_code)) | (code == -1)
+
+    def body(s):
+        x, lam, dlam, cuts, _, steps, iters, _ = s
+        dlam = jnp.minimum(dlam, 1.0 - lam)
+        x_new, res, k, norm = newton_iterate(system, x, load_start + (lam + dlam) * span, solver)
+        res = res._value
+        valid = system.min_jacobian(x_new) > 0.0
+        ok = (res == ok_code) & valid
+        cuts_new = jnp.where(ok, cuts, cuts + 1)
+        dlam_new = jnp.where(ok, jnp.minimum(2.0 * dlam, 1.0), 0.5 * dlam)
+        exhausted = (~ok) & ((cuts_new > max_cutbacks) | (dlam_new < min_fraction))
+        fail_code = jnp.where(res == ok_code, RESULTS.inverted_element._value, RESULTS.cutback_exhausted._value)
+        code = jnp.where(exhausted, fail_code, ok_code)
+        return (
+            jnp.where(ok, x_new, x),
+            jnp.where(ok, lam + dlam, lam),
+            dlam_new,
+            cuts_new,
+            code,
+            steps + ok,
+            iters + k,
+            norm,
+        )
+
+    init = (x_start, jnp.array(0.0), jnp.array(1.0), jnp.array(0), jnp.array(-1), jnp.array(0), jnp.array(0), jnp.array(0.0))
+    x, _, _, _, code, steps, iters, norm = jax.lax.while_loop(cond, body, init)
+    return x, code, steps, iters, norm
+
+
+@continuation_solve.def_jvp
+def _continuation_jvp(primals, tangents, *, solver, max_cutbacks, min_fraction):
+    system, load, x_start, load_start = primals
+    t_system, t_load, _, _ = tangents
+    out = continuation_solve(system, load, x_start, load_start, solver=solver, max_cutbacks=max_cutbacks, min_fraction=min_fraction)
+    x, code, steps, iters, norm = out
+    dx = implicit_tangent(system, x, load, t_system, t_load, solver.linear_solver)
+    return out, (dx, _float0_like(code), _float0_like(steps), _float0_like(iters), jnp.zeros_like(norm))
