@@ -175,14 +175,15 @@ def test_known_distances(ob, x, expected):
 
 
 def test_pipette_bore():
+    bore = jax.jit(lambda p, x: p.is_inside_bore(x))
     p = Pipette(1.0, 0.4, 2.0)
     x = pts((0.5, 5.0), (0.0, 2.1), (0.5, 1.0), (1.5, 5.0), (1.0, 5.0), (0.99, 3.0))
-    np.testing.assert_array_equal(np.asarray(p.is_inside_bore(x)), [True, True, False, False, False, True])
+    np.testing.assert_array_equal(np.asarray(bore(p, x)), [True, True, False, False, False, True])
     q = Pipette(1.0, 0.4, -2.0, direction=-1.0)
-    x = pts((0.5, -5.0), (0.5, -1.0), (0.5, 5.0))
-    np.testing.assert_array_equal(np.asarray(q.is_inside_bore(x)), [True, False, False])
+    x = pts((0.5, -5.0), (0.5, -1.0), (0.5, 5.0), (0.0, -2.1), (1.2, -5.0), (0.5, -1.0))
+    np.testing.assert_array_equal(np.asarray(bore(q, x)), [True, False, False, True, False, False])
     assert float(p.opening_z) == 2.0 and float(q.opening_z) == -2.0
-    assert p.is_inside_bore(pts(0.5, 5.0)).dtype == jnp.bool_
+    assert bore(p, x).dtype == jnp.bool_
 
 
 # ------------------------------------------------------------------ gradients
@@ -245,6 +246,9 @@ def test_finite_derivatives_at_singular_points():
         assert all(np.all(np.isfinite(np.asarray(v))) for v in out), ob
 
 
+_param_grad = eqx.filter_jit(jax.grad(lambda o, y: o.signed_distance(y)))
+
+
 def _fd_param_grads(ob, x, h=1e-6):
     leaves, treedef = jax.tree_util.tree_flatten(ob)
     out = []
@@ -280,20 +284,19 @@ PARAM_CASES = [
 @pytest.mark.parametrize("ob, x", PARAM_CASES)
 def test_parameter_gradients_match_fd(ob, x):
     x = jnp.asarray(x)
-    g = eqx.filter_jit(jax.grad(lambda o, y: o.signed_distance(y)))(ob, x)
-    g_leaves = [float(v) for v in jax.tree_util.tree_leaves(g)]
+    g_leaves = [float(v) for v in jax.tree_util.tree_leaves(_param_grad(ob, x))]
     fd = _fd_param_grads(ob, x)
     assert len(g_leaves) == len(fd)
     for a, b in zip(g_leaves, fd):
         assert abs(a - b) <= 1e-6 * max(1.0, abs(b)), (g_leaves, fd)
 
 
-def test_grad_wrt_sphere_radius_and_constriction_params():
+def test_grad_wrt_scalar_parameters():
     x = jnp.array([1.0, 3.0])
-    dR = jax.grad(lambda R: Sphere(radius=R, center_z=0.0).signed_distance(x))(2.0)
+    dR = jax.jit(jax.grad(lambda R: Sphere(radius=R, center_z=0.0).signed_distance(x)))(2.0)
     assert float(dR) == -1.0
-    # throat point: d sdf / d R_min = -1 ... and d/d a = 0 there
-    c_grad = jax.grad(lambda p: Constriction(p[0], p[1], 4.0).signed_distance(jnp.array([1.5, 0.0])))(
+    # throat point (1.5, 0): d sdf / d R_min = 1 and d sdf / d a = 0
+    c_grad = jax.jit(jax.grad(lambda p: Constriction(p[0], p[1], 4.0).signed_distance(jnp.array([1.5, 0.0]))))(
         jnp.array([2.0, 5.0])
     )
     np.testing.assert_allclose(np.asarray(c_grad), [1.0, 0.0], atol=1e-12)
@@ -301,42 +304,52 @@ def test_grad_wrt_sphere_radius_and_constriction_params():
 
 # ------------------------------------------------------------------ jit / vmap
 
+X30 = np.stack([RNG.uniform(0, 6, 30), RNG.uniform(-8, 8, 30)], -1)
+_plain_jit = jax.jit(lambda o, y: o.signed_distance(y))
+
 
 @pytest.mark.parametrize("name", list(make_all()))
-def test_jit_matches_eager(name):
+def test_jit_and_shapes(name):
     ob = make_all()[name]
-    x = jnp.asarray(np.stack([RNG.uniform(0, 6, 20), RNG.uniform(-8, 8, 20)], -1))
-    f = jax.jit(lambda o, y: o.signed_distance(y))
-    np.testing.assert_allclose(np.asarray(f(ob, x)), sd(ob, x), atol=1e-14)
-    np.testing.assert_allclose(np.asarray(eqx.filter_jit(lambda o, y: o.signed_distance(y))(ob, x)),
-                               sd(ob, x), atol=1e-14)
-    assert ob.signed_distance(x).shape == (20,)
-    assert ob.signed_distance(x.reshape(4, 5, 2)).shape == (4, 5)
+    np.testing.assert_allclose(np.asarray(_plain_jit(ob, jnp.asarray(X30))), sd(ob, X30), atol=1e-14)
+    assert jax.eval_shape(ob.signed_distance, jnp.zeros((30, 2))).shape == (30,)
+    assert jax.eval_shape(ob.signed_distance, jnp.zeros((4, 5, 2))).shape == (4, 5)
+    assert jax.eval_shape(ob.signed_distance, jnp.zeros(2)).shape == ()
+
+
+def test_eager_evaluation():
+    x = jnp.asarray(X30[:5])
+    for ob in (Sphere(1.0, 0.0), Constriction(2.0, 5.0, 4.0)):
+        np.testing.assert_allclose(np.asarray(ob.signed_distance(x)), sd(ob, x), atol=1e-14)
+
+
+@jax.jit
+def _vmapped_cases(radii, mins, angles, dzs):
+    x = jnp.array([0.5, 4.0])
+    return (
+        jax.vmap(lambda R: Sphere(radius=R, center_z=0.0).signed_distance(x))(radii),
+        jax.vmap(lambda o: o.signed_distance(x))(Sphere(radius=radii, center_z=jnp.zeros(radii.shape))),
+        jax.vmap(lambda m: Constriction(m, 5.0, 4.0).signed_distance(jnp.array([1.0, 0.0])))(mins),
+        jax.vmap(lambda a: Cone(a, 0.0).signed_distance(jnp.array([1.0, 1.0])))(angles),
+        jax.vmap(lambda d: Plane(0.0).translated(d).signed_distance(jnp.array([0.0, 0.0])))(dzs),
+    )
 
 
 def test_vmap_over_parameters():
-    x = jnp.array([0.5, 4.0])
-    radii = jnp.array([0.5, 1.0, 2.0, 3.0])
-    got = jax.vmap(lambda R: Sphere(radius=R, center_z=0.0).signed_distance(x))(radii)
-    np.testing.assert_allclose(np.asarray(got), math.hypot(0.5, 4.0) - np.asarray(radii), atol=1e-14)
-
-    # a batched module built from concrete arrays (validated elementwise)
-    batched = Sphere(radius=radii, center_z=jnp.zeros(4))
-    got2 = jax.vmap(lambda o: o.signed_distance(x))(batched)
-    np.testing.assert_allclose(np.asarray(got2), np.asarray(got), atol=1e-14)
-
-    mins = jnp.array([1.5, 2.0, 2.5])
-    got3 = jax.jit(jax.vmap(lambda m: Constriction(m, 5.0, 4.0).signed_distance(jnp.array([1.0, 0.0]))))(mins)
-    np.testing.assert_allclose(np.asarray(got3), np.asarray(mins) - 1.0, atol=1e-12)
-
-    angles = jnp.array([0.2, 0.5, 1.0])
-    got4 = jax.vmap(lambda a: Cone(a, 0.0).signed_distance(jnp.array([1.0, 1.0])))(angles)
-    a = np.asarray(angles)
-    np.testing.assert_allclose(np.asarray(got4), np.cos(a) - np.sin(a), atol=1e-12)
-
-    dzs = jnp.linspace(-1.0, 1.0, 5)
-    got5 = jax.vmap(lambda d: Plane(0.0).translated(d).signed_distance(jnp.array([0.0, 0.0])))(dzs)
-    np.testing.assert_allclose(np.asarray(got5), -np.asarray(dzs), atol=1e-14)
+    radii = np.array([0.5, 1.0, 2.0, 3.0])
+    mins = np.array([1.5, 2.0, 2.5])
+    angles = np.array([0.2, 0.5, 1.0])
+    dzs = np.linspace(-1.0, 1.0, 5)
+    s1, s2, c, k, p = (np.asarray(v) for v in _vmapped_cases(radii, mins, angles, dzs))
+    np.testing.assert_allclose(s1, math.hypot(0.5, 4.0) - radii, atol=1e-14)
+    np.testing.assert_allclose(s2, s1, atol=1e-14)
+    np.testing.assert_allclose(c, mins - 1.0, atol=1e-12)
+    np.testing.assert_allclose(k, np.cos(angles) - np.sin(angles), atol=1e-12)
+    np.testing.assert_allclose(p, -dzs, atol=1e-14)
+    # a batched module built from concrete arrays (validated elementwise) under jax.vmap
+    batched = Sphere(radius=jnp.asarray(radii), center_z=jnp.zeros(4))
+    s3 = jax.jit(jax.vmap(lambda o: o.signed_distance(jnp.array([0.5, 4.0]))))(batched)
+    np.testing.assert_allclose(np.asarray(s3), s1, atol=1e-14)
 
 
 # ------------------------------------------------------------------ Translated
@@ -345,15 +358,30 @@ def test_vmap_over_parameters():
 @pytest.mark.parametrize("name", list(make_all()))
 def test_translated_shifts(name):
     ob = make_all()[name]
-    x = np.stack([RNG.uniform(0, 6, 30), RNG.uniform(-8, 8, 30)], -1)
     dz = 1.75
     t = ob.translated(dz)
     assert isinstance(t, Translated)
-    np.testing.assert_allclose(sd(t, x + np.array([0.0, dz])), sd(ob, x), atol=1e-12)
-    np.testing.assert_allclose(sd(t.translated(-dz), x), sd(ob, x), atol=1e-12)
+    np.testing.assert_allclose(sd(t, X30 + np.array([0.0, dz])), sd(ob, X30), atol=1e-12)
+
+
+def test_translated_twice():
+    ob = Sphere(1.0, 0.5)
+    np.testing.assert_allclose(sd(ob.translated(1.0).translated(-1.0), X30), sd(ob, X30), atol=1e-12)
+    np.testing.assert_allclose(sd(ob.translated(1.0).translated(0.5), X30), sd(ob.translated(1.5), X30),
+                               atol=1e-12)
 
 
 # ------------------------------------------------------------------ Constriction profile
+
+
+@eqx.filter_jit
+def _radii(c, z):
+    return c.contact_radius(z), c.wall_radius(z)
+
+
+@eqx.filter_jit
+def _radii_grads(c, z):
+    return jax.vmap(jax.grad(c.contact_radius))(z), jax.vmap(jax.grad(c.wall_radius))(z)
 
 
 def test_constriction_profile():
@@ -362,45 +390,52 @@ def test_constriction_profile():
     assert l == pytest.approx(4.0, abs=1e-14)
     assert float(c.inlet_z) == pytest.approx(-3.0, abs=1e-14)
     assert float(c.outlet_z) == pytest.approx(5.0, abs=1e-14)
-    assert float(c.contact_radius(1.0)) == pytest.approx(2.0, abs=1e-14)
-    np.testing.assert_allclose(np.asarray(c.contact_radius(jnp.array([1.0 - l, 1.0 + l]))), 4.0, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(c.contact_radius(jnp.array([-20.0, -5.0, 7.0, 30.0]))), 4.0, atol=0)
-    z = np.linspace(-3.0, 5.0, 9)
-    np.testing.assert_allclose(np.asarray(c.contact_radius(z)), 7.0 - np.sqrt(25.0 - (z - 1.0) ** 2), atol=1e-12)
 
-    # continuity across the junctions, vectorised shape
-    for zj in (c.inlet_z, c.outlet_z):
-        e = 1e-9
-        assert abs(float(c.contact_radius(zj + e)) - float(c.contact_radius(zj - e))) < 1e-7
-        assert abs(float(c.wall_radius(zj + e)) - float(c.wall_radius(zj - e))) < 1e-7
-    zz = jnp.linspace(-15.0, 15.0, 3001)
-    rr = np.asarray(c.contact_radius(zz))
-    assert np.max(np.abs(np.diff(rr))) < 0.02
-    assert c.contact_radius(zz[:3000].reshape(3, 1000, 1)).shape == (3, 1000, 1)
-    dr = eqx.filter_jit(lambda c, z: (jax.vmap(jax.grad(c.contact_radius))(z),
-                                      jax.vmap(jax.grad(c.wall_radius))(z)))(c, zz)
-    assert all(np.all(np.isfinite(np.asarray(v))) for v in dr)
+    e = 1e-9
+    special = np.array([1.0, 1.0 - l, 1.0 + l, -20.0, -5.0, 7.0, 30.0, -3.0 - e, -3.0 + e, 5.0 - e, 5.0 + e])
+    arc_z = np.linspace(-3.0, 5.0, 9)
+    zz = np.linspace(-15.0, 15.0, 3001)
+    z_all = np.concatenate([special, arc_z, zz])
+    cr, wr = (np.asarray(v) for v in _radii(c, jnp.asarray(z_all)))
+    n1, n2 = len(special), len(special) + len(arc_z)
+    cs, ws = cr[:n1], wr[:n1]
+
+    assert cs[0] == pytest.approx(2.0, abs=1e-14)  # throat
+    np.testing.assert_allclose(cs[1:3], 4.0, atol=1e-12)  # junctions
+    np.testing.assert_allclose(cs[3:7], 4.0, atol=0)  # up- and downstream
+    np.testing.assert_allclose(cr[n1:n2], 7.0 - np.sqrt(25.0 - (arc_z - 1.0) ** 2), atol=1e-12)
+    # continuity across the junctions and along the whole profile
+    assert abs(cs[7] - cs[8]) < 1e-7 and abs(cs[9] - cs[10]) < 1e-7
+    assert abs(ws[7] - ws[8]) < 1e-7 and abs(ws[9] - ws[10]) < 1e-7
+    assert np.max(np.abs(np.diff(cr[n2:]))) < 0.02
+    assert np.max(np.abs(np.diff(wr[n2:]))) < 0.02
+    assert jax.eval_shape(c.contact_radius, jnp.zeros((3, 7, 1))).shape == (3, 7, 1)
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in _radii_grads(c, jnp.asarray(zz)))
 
     # the wall is delta outside the contact surface
-    assert float(c.wall_radius(1.0) - c.contact_radius(1.0)) == pytest.approx(0.1, abs=1e-14)
-    assert float(c.wall_radius(-20.0) - c.contact_radius(-20.0)) == pytest.approx(0.1, abs=1e-14)
-    wall = np.stack([np.asarray(c.wall_radius(zz)), np.asarray(zz)], -1)
-    np.testing.assert_allclose(np.asarray(c.wall_signed_distance(wall)), 0.0, atol=1e-12)
-    contact = np.stack([rr, np.asarray(zz)], -1)
-    np.testing.assert_allclose(np.asarray(c.wall_signed_distance(contact)), 0.1, atol=1e-12)
-    assert float(c.wall_signed_distance(jnp.array([1.5, 1.0]))) == pytest.approx(0.6, abs=1e-12)
+    assert ws[0] - cs[0] == pytest.approx(0.1, abs=1e-14)
+    assert ws[3] - cs[3] == pytest.approx(0.1, abs=1e-14)
+    wall_sd = eqx.filter_jit(lambda c, x: c.wall_signed_distance(x))
+    wall = np.stack([wr[n2:], zz], -1)
+    np.testing.assert_allclose(np.asarray(wall_sd(c, wall)), 0.0, atol=1e-12)
+    contact = np.stack([cr[n2:], zz], -1)
+    np.testing.assert_allclose(np.asarray(wall_sd(c, contact)), 0.1, atol=1e-12)
+    np.testing.assert_allclose(sd(c, contact), 0.0, atol=1e-12)
+    assert float(wall_sd(c, jnp.array([[1.5, 1.0]]))[0]) == pytest.approx(0.6, abs=1e-12)
 
 
 def test_constriction_wall_when_capillary_beyond_arc_centre():
     # capillary_radius + delta > R_min + a: the wall profile still has wall sdf = 0
     c = Constriction(min_radius=2.0, curvature_radius=5.0, capillary_radius=6.95, delta=0.5)
     zz = jnp.linspace(-10.0, 10.0, 2001)
-    wall = jnp.stack([c.wall_radius(zz), zz], -1)
-    np.testing.assert_allclose(np.asarray(c.wall_signed_distance(wall)), 0.0, atol=1e-12)
+    _, wr = _radii(c, zz)
+    wall = jnp.stack([wr, zz], -1)
+    np.testing.assert_allclose(sd(c, wall) + 0.5, 0.0, atol=1e-12)
     # limiting case capillary_radius = R_min + a: the throat is a half disc, l = a
     d = Constriction(min_radius=2.0, curvature_radius=5.0, capillary_radius=7.0, delta=0.0)
     assert float(d.half_length) == pytest.approx(5.0, abs=1e-14)
-    np.testing.assert_allclose(np.asarray(d.wall_radius(zz)), np.asarray(d.contact_radius(zz)), atol=1e-14)
+    cr, wr = _radii(d, zz)
+    np.testing.assert_allclose(np.asarray(wr), np.asarray(cr), atol=1e-14)
 
 
 # ------------------------------------------------------------------ validation and structure

@@ -38,10 +38,11 @@ __all__ = [
 
 
 def _as_float(value):
-    """Convert to a JAX array with a floating dtype (ints become the default float)."""
+    """Convert to a strongly typed floating JAX array (Python numbers and ints become the default
+    float, float64 under jaxcell's config; float arrays keep their dtype)."""
     arr = jnp.asarray(value)
-    if not jnp.issubdtype(arr.dtype, jnp.inexact):
-        arr = arr.astype(jnp.result_type(float))
+    if not jnp.issubdtype(arr.dtype, jnp.inexact) or getattr(arr, "weak_type", False):
+        arr = jnp.asarray(arr, dtype=jnp.result_type(float))
     return arr
 
 
@@ -89,11 +90,11 @@ def _check_bounded(name, value, low=None, high=None, *, low_name=None, high_name
     hi = None if high is None else _concrete(high)
     if v is None or (low is not None and lo is None) or (high is not None and hi is None):
         return
-    ok = np.ones(np.broadcast(v, lo if lo is not None else 0.0, hi if hi is not None else 0.0).shape, bool)
+    ok = np.isfinite(v)
     if lo is not None:
-        ok &= (v > lo) if low_open else (v >= lo)
+        ok = ok & ((v > lo) if low_open else (v >= lo))
     if hi is not None:
-        ok &= (v < hi) if high_open else (v <= hi)
+        ok = ok & ((v < hi) if high_open else (v <= hi))
     if not np.all(ok):
         parts = []
         if lo is not None:

@@ -30,6 +30,7 @@ class SparsityPattern(eqx.Module):
 
     rows: jax.Array
     cols: jax.Array
+    row_ptr: jax.Array  # (n_dofs + 1,) CSR row pointers of the sorted entries
     element_scatter: jax.Array  # (n_el*21*21,) position of each element entry in rows/cols
     edge_scatter: jax.Array  # (n_b*6*6,)
     dirichlet_row: jax.Array  # (nnz,) bool: entry lies in a Dirichlet row
@@ -57,6 +58,7 @@ class SparsityPattern(eqx.Module):
         return cls(
             rows=jnp.asarray(rows, jnp.int32),
             cols=jnp.asarray(cols, jnp.int32),
+            row_ptr=jnp.asarray(np.searchsorted(rows, np.arange(n_dofs + 1)), jnp.int32),
             element_scatter=jnp.asarray(inverse[:n_e], jnp.int32),
             edge_scatter=jnp.asarray(inverse[n_e:], jnp.int32),
             dirichlet_row=jnp.asarray(dir_row),

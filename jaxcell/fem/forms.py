@@ -42,14 +42,42 @@ def element_deformation(x_e, X_e):
     return F, dV0
 
 
-def element_lagrangian(x_e, p_e, X_e, material):
-    """Mixed Lagrangian (pJ = pN um) of one element; ``p_e`` (3,) pressure coefficients (Pa)."""
-    F, dV0 = element_deformation(x_e, X_e)
-    p = jnp.asarray(ELEMENT.P) @ p_e
+def _point_variables(z_e, X_e):
+    """Per quadrature point (nq, 6): F_rR, F_rZ, F_zR, F_zZ, F_theta (hoop) and the pressure,
+    from the element unknowns z_e = (18 current nodal coordinates, 3 pressure coefficients)."""
+    F, _ = element_deformation(z_e[:18].reshape(9, 2), X_e)
+    p = jnp.asarray(ELEMENT.P) @ z_e[18:]
+    return jnp.concatenate([F[:, :2, :2].reshape(-1, 4), F[:, 2:, 2], p[:, None]], axis=1)
+
+
+def _point_lagrangian(y, material):
+    """Mixed Lagrangian density (Pa) at one quadrature point from its 6 variables."""
+    F = jnp.array([[y[0], y[1], 0.0], [y[2], y[3], 0.0], [0.0, 0.0, y[4]]])
     J = jnp.linalg.det(F)
-    w_iso = jax.vmap(material.isochoric_energy)(F)
-    density = w_iso + p * (J - 1.0) - 0.5 * material.inverse_bulk_modulus * p * p
-    return jnp.sum(density * dV0)
+    p = y[5]
+    return material.isochoric_energy(F) + p * (J - 1.0) - 0.5 * material.inverse_bulk_modulus * p * p
+
+
+def element_lagrangian(z_e, X_e, material):
+    """Mixed Lagrangian (pJ = pN um) of one element; z_e = (18 current coordinates (um), 3
+    pressure coefficients (Pa)), X_e (9, 2) reference coordinates (um)."""
+    _, dV0 = element_deformation(X_e, X_e)
+    y = _point_variables(z_e, X_e)
+    return jnp.sum(jax.vmap(_point_lagrangian, in_axes=(0, None))(y, material) * dV0)
+
+
+def element_tangent(z_e, X_e, material):
+    """Element Hessian (21, 21) of ``element_lagrangian``.
+
+    The point variables are linear in z_e (y_q = B_q z_e), so the Hessian is
+    sum_q dV0_q B_q^T H_q B_q with H_q the 6x6 Hessian of the pointwise density: autodiff at
+    the point, exact lifting to the element, and far cheaper than a 21-dof Hessian.
+    """
+    _, dV0 = element_deformation(X_e, X_e)
+    B = jax.jacfwd(_point_variables)(z_e, X_e)  # (nq, 6, 21), constant in z_e
+    y = jnp.einsum("qij,j->qi", B, z_e)
+    H = jax.vmap(jax.hessian(_point_lagrangian), in_axes=(0, None))(y, material)
+    return jnp.einsum("q,qia,qij,qjb->ab", dV0, B, H, B)
 
 
 def element_volume(x_e, X_e):

@@ -155,9 +155,8 @@ class StaticProblem(eqx.Module):
         u, p = self.split(x)
         X = self.reference_nodes
         pos = X + u
-        vol = jax.vmap(forms.element_lagrangian, in_axes=(0, 0, 0, None))(
-            pos[self.elements], p, X[self.elements], self.material
-        )
+        z_e = jnp.concatenate([pos[self.elements].reshape(-1, 18), p], axis=1)
+        vol = jax.vmap(forms.element_lagrangian, in_axes=(0, 0, None))(z_e, X[self.elements], self.material)
         surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None))(
             pos[self.surface_edges], X[self.surface_edges], load
         )
@@ -193,14 +192,11 @@ class StaticProblem(eqx.Module):
         X = self.reference_nodes
         pos = X + u
 
-        def elem(z, X_e):
-            return forms.element_lagrangian(z[:18].reshape(9, 2), z[18:], X_e, self.material)
-
         def edge(z, X_b):
             return self._edge_energy(z.reshape(3, 2), X_b, load)
 
         z_e = jnp.concatenate([pos[self.elements].reshape(-1, 18), p], axis=1)
-        k_e = jax.vmap(jax.hessian(elem))(z_e, X[self.elements])
+        k_e = jax.vmap(forms.element_tangent, in_axes=(0, 0, None))(z_e, X[self.elements], self.material)
         z_b = pos[self.surface_edges].reshape(-1, 6)
         k_b = jax.vmap(jax.hessian(edge))(z_b, X[self.surface_edges])
         return self.pattern.assemble(k_e, k_b)

@@ -4,6 +4,8 @@ import abc
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 
 class AbstractLinearSolver(eqx.Module):
@@ -22,3 +24,44 @@ class KLU(AbstractLinearSolver):
         import klujax
 
         return klujax.solve(pattern.rows, pattern.cols, jax.lax.stop_gradient(values), b)
+
+
+def _superlu_host(row_ptr, cols, values, b, transpose):
+    """Host-side SuperLU solve. The pattern is row-major (CSR of A), which is the CSC of A^T,
+    so A^T is factorised without any conversion and A x = b is its transposed solve."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as sla
+
+    n = row_ptr.shape[0] - 1
+    a_t = sp.csc_matrix((np.asarray(values), np.asarray(cols), np.asarray(row_ptr)), shape=(n, n))
+    lu = sla.splu(a_t, permc_spec="COLAMD")
+    return lu.solve(np.asarray(b, dtype=np.float64), trans="N" if transpose else "T")
+
+
+class SuperLU(AbstractLinearSolver):
+    """scipy's SuperLU (COLAMD ordering) through ``jax.pure_callback``, wrapped in
+    ``lax.custom_linear_solve`` so that the solve is linear and transposable in ``b``.
+    The fastest direct solve on 2 CPU cores for these saddle-point systems; vmapped calls
+    run sequentially."""
+
+    def solve(self, pattern, values, b):
+        values = jax.lax.stop_gradient(values)
+        shape = jax.ShapeDtypeStruct(b.shape, b.dtype)
+
+        def call(rhs, transpose):
+            return jax.pure_callback(
+                lambda rp, c, v, r: _superlu_host(rp, c, v, r, transpose).astype(r.dtype),
+                shape,
+                pattern.row_ptr,
+                pattern.cols,
+                values,
+                rhs,
+                vmap_method="sequential",
+            )
+
+        return jax.lax.custom_linear_solve(
+            lambda v: pattern.matvec(values, v),
+            b,
+            solve=lambda _, rhs: call(rhs, False),
+            transpose_solve=lambda _, rhs: call(rhs, True),
+        )

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .linear import KLU, AbstractLinearSolver
+from .linear import KLU, AbstractLinearSolver, SuperLU
 
 
 class RESULTS(eqx.Enumeration):
@@ -40,7 +40,7 @@ class Newton(eqx.Module):
     rtol: float = 1.0
     max_iterations: int = eqx.field(static=True, default=30)
     max_backtracks: int = eqx.field(static=True, default=10)
-    linear_solver: AbstractLinearSolver = KLU()
+    linear_solver: AbstractLinearSolver = SuperLU()
 
 
 def _merit(r):
