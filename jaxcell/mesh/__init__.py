@@ -12,7 +12,7 @@ from .quality import (
     nodal_jacobians,
     quality_report,
 )
-from .structured import Mesh, half_disc, rectangle
+from .structured import Mesh, graded_edges, half_disc, rectangle, tensor_grid
 
 __all__ = [
     "Mesh",
@@ -23,7 +23,9 @@ __all__ = [
     "element_areas",
     "element_jacobians",
     "from_meshio",
+    "graded_edges",
     "half_disc",
+    "tensor_grid",
     "jacobian_ratios",
     "nodal_jacobians",
     "quality_report",

@@ -13,7 +13,7 @@ from typing import Callable, final
 
 import numpy as np
 
-from .._validate import check_integer, check_nonnegative, check_positive, check_range
+from .._validate import ParameterError, check_integer, check_nonnegative, check_positive, check_range
 from ..fem.element import Q9_EDGES
 from .quality import check_quality
 
@@ -386,6 +386,57 @@ def half_disc(radius: float, refinement: int = 3, radial_layers: int | None = No
 # ----------------------------------------------------------------------------------------------
 
 
+def graded_edges(length: float, fine_size: float, fine_length: float = 0.0, ratio: float = 1.2) -> np.ndarray:
+    """Element boundaries on [0, length] (um): uniform ``fine_size`` over [0, fine_length], then
+    widths growing geometrically by ``ratio`` per element up to ``length``."""
+    check_positive("length", length, unit="um")
+    check_positive("fine_size", fine_size, unit="um")
+    check_nonnegative("fine_length", fine_length, unit="um")
+    check_range("ratio", ratio, 1.0)
+    n_fine = int(np.ceil(fine_length / fine_size - 1e-9))
+    edges = list(np.linspace(0.0, n_fine * fine_size, n_fine + 1)) if n_fine else [0.0]
+    w = fine_size
+    while edges[-1] < length - 1e-12:
+        w *= ratio
+        edges.append(edges[-1] + w)
+    edges = np.asarray(edges)
+    if len(edges) > 2 and (length - edges[-2]) < 0.5 * (edges[-2] - edges[-3]):
+        edges = np.delete(edges, -2)  # avoid a sliver as the last element
+    edges[-1] = length
+    return edges
+
+
+def tensor_grid(r_edges, z_edges, max_aspect_ratio: float = 20.0) -> Mesh:
+    """Affine Q9 mesh on the tensor product of element boundaries ``r_edges`` x ``z_edges`` (um).
+
+    Tags: "axis" (r = 0; "left" otherwise), "right", "bottom", "top". Graded tensor grids have
+    long thin elements far from the refined corner; ``max_aspect_ratio`` bounds them.
+    """
+    r_edges = np.asarray(r_edges, dtype=float)
+    z_edges = np.asarray(z_edges, dtype=float)
+    for name, e in (("r_edges", r_edges), ("z_edges", z_edges)):
+        if e.ndim != 1 or e.size < 2 or not np.all(np.isfinite(e)) or np.any(np.diff(e) <= 0):
+            raise ParameterError(f"{name} must be a strictly increasing 1-D array of at least 2 values")
+    check_nonnegative("r_edges[0]", r_edges[0], unit="um")
+    r, z = _q9_params(r_edges), _q9_params(z_edges)
+    rr, zz = np.meshgrid(r, z, indexing="ij")
+    ids = np.arange(rr.size).reshape(rr.shape)
+    nodes = np.stack([rr, zz], axis=-1).reshape(-1, 2)
+    elements = _grid_elements(ids)
+    r0, r1, z0, z1 = r[0], r[-1], z[0], z[-1]
+    names = ("axis" if r0 == 0.0 else "left", "right", "bottom", "top")
+
+    def classify(x):
+        tags = np.full(x.shape[0], -1)
+        for k, (col, val) in enumerate([(0, r0), (0, r1), (1, z0), (1, z1)]):
+            tags[np.all(x[:, :, col] == val, axis=1)] = k
+        return tags
+
+    mesh = mesh_from_elements(nodes, elements, names, classify)
+    check_quality(mesh, max_aspect_ratio=max_aspect_ratio)
+    return mesh
+
+
 def rectangle(width: float, height: float, nr: int, nz: int, r0: float = 0.0, z0: float = 0.0,
               r_grading: float = 1.0, z_grading: float = 1.0) -> Mesh:
     """Affine Q9 mesh of [r0, r0 + width] x [z0, z0 + height], um, with nr x nz elements.
@@ -404,24 +455,7 @@ def rectangle(width: float, height: float, nr: int, nz: int, r0: float = 0.0, z0
     check_range("r_grading", r_grading, 1.0)
     check_range("z_grading", z_grading, 1.0)
     r0, z0, width, height = float(r0), float(z0), float(width), float(height)
-    r = r0 + width * _q9_params(_geometric(nr, float(r_grading), fine_at_start=True))
-    z = z0 + height * _q9_params(_geometric(nz, float(z_grading), fine_at_start=False))
+    r = r0 + width * _geometric(nr, float(r_grading), fine_at_start=True)
+    z = z0 + height * _geometric(nz, float(z_grading), fine_at_start=False)
     r[-1], z[-1] = r0 + width, z0 + height
-    rr, zz = np.meshgrid(r, z, indexing="ij")
-    grid = np.stack([rr, zz], axis=-1)
-    ids = np.arange(rr.size).reshape(rr.shape)
-    nodes = grid.reshape(-1, 2)
-    elements = _grid_elements(ids)
-    r1, z1 = r[-1], z[-1]
-    left = "axis" if r0 == 0.0 else "left"
-    names = (left, "right", "bottom", "top")
-
-    def classify(x):
-        tags = np.full(x.shape[0], -1)
-        for k, (col, val) in enumerate([(0, r0), (0, r1), (1, z0), (1, z1)]):
-            tags[np.all(x[:, :, col] == val, axis=1)] = k
-        return tags
-
-    mesh = mesh_from_elements(nodes, elements, names, classify)
-    check_quality(mesh)
-    return mesh
+    return tensor_grid(r, z)
