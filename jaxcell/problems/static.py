@@ -248,6 +248,25 @@ class StaticSolution(eqx.Module):
         return jnp.all(self.result == RESULTS.successful._value)
 
 
+@eqx.filter_jit
+def _solve_static(problem, loads, x0, solver, max_cutbacks, min_fraction):
+    x0 = x0.at[problem.dirichlet_dofs].set(problem.prescribed(0.0))
+
+    def step(carry, load):
+        x, lam0, failed = carry
+        x_new, code, steps, iters, norm = continuation_solve(
+            problem, load, x, lam0, solver=solver, max_cutbacks=max_cutbacks, min_fraction=min_fraction
+        )
+        # After a failure the later loads are not attempted from a wrong state.
+        code = jnp.where(failed, RESULTS.cutback_exhausted._value, code)
+        ok = code == RESULTS.successful._value
+        x_next = jnp.where(ok, jax.lax.stop_gradient(x_new), x)
+        return (x_next, jnp.where(ok, load, lam0), failed | ~ok), (x_new, code, steps, iters, norm)
+
+    _, (xs, codes, steps, iters, norms) = jax.lax.scan(step, (x0, jnp.array(0.0), jnp.array(False)), loads)
+    return StaticSolution(loads, xs, codes, steps, iters, norms)
+
+
 def solve_static(
     problem: StaticProblem,
     loads,
@@ -264,25 +283,11 @@ def solve_static(
     again after success. The solution at each requested load is differentiable (implicit
     function theorem) in the problem's float leaves and the loads. With ``throw`` a failure
     raises ``SolverError`` naming the load, the step and the residual; otherwise inspect
-    ``StaticSolution.result``.
+    ``StaticSolution.result`` (failed loads hold the last converged state, never NaN).
     """
     loads = jnp.asarray(loads, dtype=float)
-    x0 = problem.zeros() if x0 is None else x0
-    x0 = x0.at[problem.dirichlet_dofs].set(problem.prescribed(0.0))
-
-    def step(carry, load):
-        x, lam0, failed = carry
-        x_new, code, steps, iters, norm = continuation_solve(
-            problem, load, x, lam0, solver=solver, max_cutbacks=max_cutbacks, min_fraction=min_fraction
-        )
-        # After a failure the later loads are not attempted from a wrong state.
-        code = jnp.where(failed, RESULTS.cutback_exhausted._value, code)
-        ok = code == RESULTS.successful._value
-        x_next = jnp.where(ok, jax.lax.stop_gradient(x_new), x)
-        return (x_next, jnp.where(ok, load, lam0), failed | ~ok), (x_new, code, steps, iters, norm)
-
-    _, (xs, codes, steps, iters, norms) = jax.lax.scan(step, (x0, jnp.array(0.0), jnp.array(False)), loads)
-    sol = StaticSolution(loads, xs, codes, steps, iters, norms)
+    x0 = problem.zeros() if x0 is None else jnp.asarray(x0, dtype=float)
+    sol = _solve_static(problem, loads, x0, solver, max_cutbacks, min_fraction)
     if throw:
         sol = _raise_if_failed(sol)
     return sol
