@@ -50,23 +50,27 @@ def _point_variables(z_e, X_e):
     return jnp.concatenate([F[:, :2, :2].reshape(-1, 4), F[:, 2:, 2], p[:, None]], axis=1)
 
 
-def _point_lagrangian(y, material):
-    """Mixed Lagrangian density (Pa) at one quadrature point from its 6 variables."""
+def _point_lagrangian(y, material, history, dt):
+    """Mixed Lagrangian density (Pa) at one quadrature point from its 6 variables, the
+    material's internal variables at the start of the step and the step size dt (s)."""
     F = jnp.array([[y[0], y[1], 0.0], [y[2], y[3], 0.0], [0.0, 0.0, y[4]]])
     J = jnp.linalg.det(F)
     p = y[5]
-    return material.isochoric_energy(F) + p * (J - 1.0) - 0.5 * material.inverse_bulk_modulus * p * p
+    w = material.incremental_energy(F, history, dt)
+    return w + p * (J - 1.0) - 0.5 * material.inverse_bulk_modulus * p * p
 
 
-def element_lagrangian(z_e, X_e, material):
+def element_lagrangian(z_e, X_e, material, history, dt):
     """Mixed Lagrangian (pJ = pN um) of one element; z_e = (18 current coordinates (um), 3
-    pressure coefficients (Pa)), X_e (9, 2) reference coordinates (um)."""
+    pressure coefficients (Pa)), X_e (9, 2) reference coordinates (um), ``history`` the
+    internal variables at the quadrature points (leading axis nq)."""
     _, dV0 = element_deformation(X_e, X_e)
     y = _point_variables(z_e, X_e)
-    return jnp.sum(jax.vmap(_point_lagrangian, in_axes=(0, None))(y, material) * dV0)
+    dens = jax.vmap(_point_lagrangian, in_axes=(0, None, 0, None))(y, material, history, dt)
+    return jnp.sum(dens * dV0)
 
 
-def element_tangent(z_e, X_e, material):
+def element_tangent(z_e, X_e, material, history, dt):
     """Element Hessian (21, 21) of ``element_lagrangian``.
 
     The point variables are linear in z_e (y_q = B_q z_e), so the Hessian is
@@ -76,8 +80,14 @@ def element_tangent(z_e, X_e, material):
     _, dV0 = element_deformation(X_e, X_e)
     B = jax.jacfwd(_point_variables)(z_e, X_e)  # (nq, 6, 21), constant in z_e
     y = jnp.einsum("qij,j->qi", B, z_e)
-    H = jax.vmap(jax.hessian(_point_lagrangian), in_axes=(0, None))(y, material)
+    H = jax.vmap(jax.hessian(_point_lagrangian), in_axes=(0, None, 0, None))(y, material, history, dt)
     return jnp.einsum("q,qia,qij,qjb->ab", dV0, B, H, B)
+
+
+def element_updated_history(z_e, X_e, material, history, dt):
+    """Internal variables at the quadrature points after a converged step."""
+    F, _ = element_deformation(z_e[:18].reshape(9, 2), X_e)
+    return jax.vmap(material.updated_history, in_axes=(0, 0, None))(F, history, dt)
 
 
 def element_volume(x_e, X_e):
@@ -104,6 +114,19 @@ def edge_swept_volume(x_b):
     r = N @ x_b[:, 0]
     dz = dN @ x_b[:, 1]
     return jnp.pi * jnp.sum(jnp.asarray(ELEMENT.edge_weights) * r * r * dz)
+
+
+def edge_volume_beyond(x_b, plane_z, width):
+    """Volume (um^3) enclosed between this edge's surface of revolution and the axis, counted
+    where z > ``plane_z`` with a smooth step of ``width`` (um); summed over a closed CCW
+    boundary it is the volume of the body beyond the plane (the disc closing it adds nothing)."""
+    N = jnp.asarray(ELEMENT.edge_N)
+    dN = jnp.asarray(ELEMENT.edge_dN)
+    r = N @ x_b[:, 0]
+    z = N @ x_b[:, 1]
+    dz = dN @ x_b[:, 1]
+    step = jax.nn.sigmoid((z - plane_z) / width)
+    return jnp.pi * jnp.sum(jnp.asarray(ELEMENT.edge_weights) * r * r * dz * step)
 
 
 def edge_contact_weights(X_b):

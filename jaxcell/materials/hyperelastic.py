@@ -44,6 +44,25 @@ class AbstractMaterial(eqx.Module):
     def inverse_bulk_modulus(self):
         """1 / kappa (1/Pa); zero when exactly incompressible."""
 
+    @property
+    def modulus_scale(self):
+        """A finite stiffness scale (Pa) for contact penalties and solver tolerances."""
+        return self.shear_modulus
+
+    # Materials with internal variables override the three methods below; for a hyperelastic
+    # material the history is empty and the incremental potential is the strain energy.
+    def initial_history(self):
+        """Internal variables of one quadrature point in the undeformed state (a pytree)."""
+        return {}
+
+    def incremental_energy(self, F, history, dt):
+        """Incremental potential (Pa) of a step of ``dt`` (s) ending at ``F``."""
+        return self.isochoric_energy(F)
+
+    def updated_history(self, F, history, dt):
+        """Internal variables after a converged step ending at ``F``."""
+        return history
+
 
 class NeoHookean(AbstractMaterial):
     """Neo-Hookean solid: W = G/2 (I1_bar - 3). ``G`` in Pa, ``nu`` in (-1, 0.5]."""

@@ -23,6 +23,16 @@ from ..materials import AbstractMaterial
 from ..solvers.newton import RESULTS, Newton, SolverError, continuation_solve
 
 
+class Step(eqx.Module):
+    """Arguments of one time step: load parameter, step size dt (s), internal variables at the
+    start of the step (per element and quadrature point) and the suction pressure (Pa)."""
+
+    load: jax.Array
+    dt: jax.Array
+    history: dict
+    suction: jax.Array = eqx.field(converter=jnp.asarray, default=0.0)
+
+
 class StaticProblem(eqx.Module):
     """Discretised static problem. Float leaves are differentiable inputs; integer leaves
     (connectivity, sparsity pattern) are passed to jitted functions as arguments."""
@@ -39,6 +49,8 @@ class StaticProblem(eqx.Module):
     dirichlet_values: jax.Array  # (n_dir,) prescribed displacement at load 1, um
     pattern: SparsityPattern
     force_scale: jax.Array  # pN, sets the Newton tolerance
+    suction_plane: jax.Array | None = None  # z of the pipette mouth (um); suction acts beyond it
+    suction_width: jax.Array | None = None  # width of the smooth step at the mouth, um
 
     @classmethod
     def build(
@@ -94,7 +106,7 @@ class StaticProblem(eqx.Module):
         )
         size = float(np.ptp(nodes, axis=0).max())
         h_min = float(mesh.min_edge_length())
-        G = float(material.shear_modulus)
+        G = float(material.modulus_scale)
         modulus = G + 2.0 * float(tension) / size
         stiffness = penalty_factor * modulus / h_min
 
@@ -140,9 +152,24 @@ class StaticProblem(eqx.Module):
     def zeros(self):
         return jnp.zeros(self.n_dofs)
 
+    # -- step arguments -------------------------------------------------------------------
+    def initial_history(self):
+        """Internal variables (n_el, nq, ...) of the undeformed state."""
+        nq = forms.ELEMENT.weights.shape[0]
+        h0 = self.material.initial_history()
+        return jax.tree.map(lambda a: jnp.broadcast_to(a, (self.elements.shape[0], nq) + a.shape), h0)
+
+    def _unpack(self, args):
+        if isinstance(args, Step):
+            return args.load, args.dt, args.history, args.suction
+        return args, jnp.asarray(0.0), self.initial_history(), jnp.asarray(0.0)
+
     # -- energies -------------------------------------------------------------------------
-    def _edge_energy(self, x_b, X_b, load):
+    def _edge_energy(self, x_b, X_b, load, suction=0.0):
         e = self.tension * forms.edge_area(x_b)
+        if self.suction_plane is not None:
+            # Suction dp pulls on the surface beyond the mouth plane: potential -dp * V_inside.
+            e = e - suction * forms.edge_volume_beyond(x_b, self.suction_plane, self.suction_width)
         if self.obstacles:
             w = forms.edge_contact_weights(X_b)
             for obs, dz in zip(self.obstacles, self.travel):
@@ -150,15 +177,19 @@ class StaticProblem(eqx.Module):
                 e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness))
         return e
 
-    def energy(self, x, load):
-        """Total Lagrangian Pi (pJ) at unknowns ``x`` and load parameter ``load``."""
+    def energy(self, x, args):
+        """Total Lagrangian (incremental potential) Pi (pJ) at unknowns ``x``; ``args`` is a
+        load parameter or a ``Step``."""
+        load, dt, history, suction = self._unpack(args)
         u, p = self.split(x)
         X = self.reference_nodes
         pos = X + u
         z_e = jnp.concatenate([pos[self.elements].reshape(-1, 18), p], axis=1)
-        vol = jax.vmap(forms.element_lagrangian, in_axes=(0, 0, None))(z_e, X[self.elements], self.material)
-        surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None))(
-            pos[self.surface_edges], X[self.surface_edges], load
+        vol = jax.vmap(forms.element_lagrangian, in_axes=(0, 0, None, 0, None))(
+            z_e, X[self.elements], self.material, history, dt
+        )
+        surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None, None))(
+            pos[self.surface_edges], X[self.surface_edges], load, suction
         )
         return jnp.sum(vol) + jnp.sum(surf)
 
@@ -178,31 +209,45 @@ class StaticProblem(eqx.Module):
     def _dirichlet_mask(self):
         return jnp.zeros(self.n_dofs, bool).at[self.dirichlet_dofs].set(True)
 
-    def prescribed(self, load):
+    def prescribed(self, args):
+        load = args.load if isinstance(args, Step) else args
         return self.dirichlet_values * load
 
-    def full_residual(self, x, load):
+    def full_residual(self, x, args):
         """Energy gradient (pN) with the Dirichlet rows replaced by x - x_prescribed (um)."""
-        r = jax.grad(self.energy)(x, load)
-        return r.at[self.dirichlet_dofs].set(x[self.dirichlet_dofs] - self.prescribed(load))
+        r = jax.grad(self.energy)(x, args)
+        return r.at[self.dirichlet_dofs].set(x[self.dirichlet_dofs] - self.prescribed(args))
 
-    def full_jacobian(self, x, load):
+    def full_jacobian(self, x, args):
         """Values of the tangent on ``pattern`` (element and edge Hessians by autodiff)."""
+        load, dt, history, suction = self._unpack(args)
         u, p = self.split(x)
         X = self.reference_nodes
         pos = X + u
 
         def edge(z, X_b):
-            return self._edge_energy(z.reshape(3, 2), X_b, load)
+            return self._edge_energy(z.reshape(3, 2), X_b, load, suction)
 
         z_e = jnp.concatenate([pos[self.elements].reshape(-1, 18), p], axis=1)
-        k_e = jax.vmap(forms.element_tangent, in_axes=(0, 0, None))(z_e, X[self.elements], self.material)
+        k_e = jax.vmap(forms.element_tangent, in_axes=(0, 0, None, 0, None))(
+            z_e, X[self.elements], self.material, history, dt
+        )
         z_b = pos[self.surface_edges].reshape(-1, 6)
         k_b = jax.vmap(jax.hessian(edge))(z_b, X[self.surface_edges])
         return self.pattern.assemble(k_e, k_b)
 
     def residual_tolerance(self):
         return 1e-10 * self.force_scale
+
+    def updated_history(self, x, args):
+        """Internal variables at the quadrature points after a converged step."""
+        load, dt, history, _ = self._unpack(args)
+        u, p = self.split(x)
+        X = self.reference_nodes
+        z_e = jnp.concatenate([(X + u)[self.elements].reshape(-1, 18), p], axis=1)
+        return jax.vmap(forms.element_updated_history, in_axes=(0, 0, None, 0, None))(
+            z_e, X[self.elements], self.material, history, dt
+        )
 
     # -- outputs ----------------------------------------------------------------------------
     def contact_forces(self, x, load):

@@ -1,0 +1,220 @@
+"""Implicit time integration of viscoelastic problems: adaptive steps with an embedded error
+estimate, cut-back on Newton failure, landing exactly on the output times; jit-compiled and
+differentiable end to end.
+
+Each step solves the incremental-potential problem for the state at t + dt (Newton, implicit
+function theorem for derivatives), then updates the internal variables. The loop is an
+``equinox.internal.while_loop``: ``adjoint="reverse"`` uses its checkpointed form (reverse-mode
+gradients with memory O(checkpoints x state), not O(steps)); ``adjoint="forward"`` a plain
+``lax.while_loop`` (forward-mode ``jvp``, and the fastest forward run).
+"""
+
+import dataclasses
+
+import equinox as eqx
+import equinox.internal as eqxi
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._validate import ParameterError, check_positive
+from ..solvers.newton import RESULTS, Newton, SolverError, root_solve
+from .static import StaticProblem, Step
+
+
+class LoadProgram(eqx.Module):
+    """A piecewise-linear program v(t) through knots (times s, values); constant outside.
+    Steps, ramps, holds and reversals are all such programs (a step is a value present at
+    t = 0, applied as the instantaneous elastic response)."""
+
+    times: jax.Array = eqx.field(converter=lambda v: jnp.atleast_1d(jnp.asarray(v, dtype=float)))
+    values: jax.Array = eqx.field(converter=lambda v: jnp.atleast_1d(jnp.asarray(v, dtype=float)))
+
+    def __check_init__(self):
+        if self.times.shape != self.values.shape:
+            raise ParameterError(f"LoadProgram has {self.times.shape[0]} times but {self.values.shape[0]} values")
+        t = self.times
+        if not isinstance(t, jax.core.Tracer) and np.any(np.diff(np.asarray(t)) < 0):
+            raise ParameterError("LoadProgram times must be non-decreasing")
+
+    def __call__(self, t):
+        return jnp.interp(t, self.times, self.values)
+
+    @classmethod
+    def constant(cls, value):
+        return cls([0.0], [value])
+
+    @classmethod
+    def ramp_hold(cls, value, ramp_time, hold_until=None):
+        knots = [0.0, ramp_time] + ([hold_until] if hold_until else [])
+        return cls(knots, [0.0, value] + ([value] if hold_until else []))
+
+    @classmethod
+    def triangle(cls, value, up_time):
+        """0 -> value at ``up_time`` -> back to 0 at 2 ``up_time`` (indent and retract)."""
+        return cls([0.0, up_time, 2.0 * up_time], [0.0, value, 0.0])
+
+
+class StepController(eqx.Module):
+    """Step-size control from the embedded (backward Euler vs exponential) estimate of the
+    internal-variable error; ``rtol``/``atol`` on the elastic log strains."""
+
+    rtol: float = 1e-3
+    atol: float = 1e-5
+    dt_min: float = 1e-7
+    dt_max: float = jnp.inf
+    safety: float = 0.9
+    factor_min: float = 0.2
+    factor_max: float = 5.0
+    adaptive: bool = eqx.field(static=True, default=True)
+
+
+class TransientSolution(eqx.Module):
+    """States at the output times and statistics."""
+
+    ts: jax.Array  # (n,) s
+    x: jax.Array  # (n, n_dofs)
+    reactions: jax.Array  # (n, n_dirichlet) reaction forces (pN) at the prescribed dofs
+    result: jax.Array  # RESULTS code of the run
+    t_final: jax.Array  # time reached (s)
+    accepted_steps: jax.Array
+    rejected_steps: jax.Array
+    newton_iterations: jax.Array
+    residual_norm: jax.Array  # of the last step, pN
+
+
+def _other_scheme(material):
+    if not dataclasses.is_dataclass(material) or not hasattr(material, "scheme"):
+        return None
+    other = "exponential" if material.scheme == "backward_euler" else "backward_euler"
+    return dataclasses.replace(material, scheme=other)
+
+
+def _error_norm(problem, x, args, h_new, controller):
+    """max over points of |e - e_other| / (atol + rtol |e|): the two schemes' updates of the
+    elastic strains at the same converged state (first- vs second-order: BE's local error)."""
+    other = _other_scheme(problem.material)
+    if other is None or not controller.adaptive:
+        return jnp.asarray(0.0)
+    h_alt = eqx.tree_at(lambda p: p.material, problem, other).updated_history(x, args)
+    e, e_alt = h_new["e"], h_alt["e"]
+    scale = controller.atol + controller.rtol * jnp.abs(e)
+    return jnp.max(jnp.abs(e - e_alt) / scale)
+
+
+@eqx.filter_jit
+def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous):
+    n_save = ts.shape[0]
+    x0 = problem.zeros().at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
+    h0 = problem.initial_history()
+    ok = RESULTS.successful._value
+    if instantaneous:
+        # The instantaneous (elastic, dt = 0) response to whatever is applied at t = 0.
+        args0 = Step(load(0.0), jnp.asarray(0.0), h0, suction(0.0))
+        x0, code0, it0, norm0 = root_solve(problem, args0, x0, solver=solver)
+        h0 = problem.updated_history(x0, args0)
+    else:
+        code0, it0, norm0 = jnp.asarray(ok), jnp.asarray(0), jnp.asarray(0.0)
+    xs = jnp.zeros((n_save, problem.n_dofs))
+    rs = jnp.zeros((n_save, problem.dirichlet_dofs.shape[0]))
+    r0 = jax.grad(problem.energy)(x0, Step(load(0.0), jnp.asarray(0.0), h0, suction(0.0)))[problem.dirichlet_dofs]
+    init = dict(
+        t=jnp.asarray(0.0), dt=jnp.asarray(dt0, dtype=float), x=x0, h=h0, r=r0, k=jnp.asarray(0), xs=xs, rs=rs,
+        acc=jnp.asarray(0), rej=jnp.asarray(0), code=jnp.asarray(code0), iters=jnp.asarray(it0), norm=jnp.asarray(norm0),
+    )
+
+    def cond(s):
+        return (s["k"] < n_save) & (s["code"] == ok)
+
+    def body(s):
+        t, k = s["t"], s["k"]
+        t_target = ts[jnp.minimum(k, n_save - 1)]
+        remaining = t_target - t
+        lands = s["dt"] >= remaining * (1.0 - 1e-10)
+        dt = jnp.where(lands, remaining, s["dt"])
+        t_new = jnp.where(lands, t_target, t + dt)
+        saving_now = lands & (remaining <= 0.0)  # output time already reached (e.g. t = 0)
+        args = Step(load(t_new), dt, s["h"], suction(t_new))
+        x_new, code, iters, norm = root_solve(problem, args, s["x"], solver=solver)
+        converged = (code == ok) & (problem.min_jacobian(x_new) > 0.0)
+        h_new = problem.updated_history(x_new, args)
+        err = _error_norm(problem, x_new, args, h_new, controller)
+        at_min = dt <= controller.dt_min * (1.0 + 1e-9)
+        accept = saving_now | (converged & ((err <= 1.0) | at_min))
+        failed = (~accept) & (~converged) & at_min
+        factor = jnp.where(
+            converged,
+            jnp.clip(controller.safety * jnp.where(err > 0, err, 1e-10) ** -0.5, controller.factor_min, controller.factor_max),
+            0.25,
+        )
+        dt_next = jnp.clip(jnp.where(saving_now, s["dt"], dt * factor), controller.dt_min, controller.dt_max)
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(accept, a, b), new, old)  # noqa: E731
+        x_out = jnp.where(saving_now, s["x"], x_new)
+        r_out = jnp.where(saving_now, s["r"], jax.grad(problem.energy)(x_new, args)[problem.dirichlet_dofs])
+        h_out = jax.tree.map(lambda a, b: jnp.where(saving_now, b, a), h_new, s["h"])
+        store = accept & lands
+        xs = eqxi.buffer_at_set(s["xs"], jnp.minimum(k, n_save - 1), x_out, pred=store)
+        rs = eqxi.buffer_at_set(s["rs"], jnp.minimum(k, n_save - 1), r_out, pred=store)
+        return dict(
+            t=jnp.where(accept, t_new, t),
+            dt=dt_next,
+            x=keep(x_out, s["x"]),
+            h=keep(h_out, s["h"]),
+            r=keep(r_out, s["r"]),
+            k=k + store,
+            xs=xs,
+            rs=rs,
+            acc=s["acc"] + (accept & ~saving_now),
+            rej=s["rej"] + (~accept),
+            code=jnp.where(failed, RESULTS.cutback_exhausted._value, ok),
+            iters=s["iters"] + iters,
+            norm=norm,
+        )
+
+    kind = "checkpointed" if adjoint == "reverse" else "lax"
+    final = eqxi.while_loop(cond, body, init, max_steps=max_steps, buffers=lambda s: (s["xs"], s["rs"]), kind=kind)
+    code = jnp.where(final["k"] < n_save, jnp.where(final["code"] == ok, RESULTS.max_iterations._value, final["code"]), ok)
+    code = jnp.where(code0 != ok, code0, code)
+    return TransientSolution(ts, final["xs"], final["rs"], code, final["t"], final["acc"], final["rej"], final["iters"], final["norm"])
+
+
+def solve_transient(
+    problem: StaticProblem,
+    save_at,
+    *,
+    load: LoadProgram = LoadProgram.constant(0.0),
+    suction: LoadProgram = LoadProgram.constant(0.0),
+    dt0: float = 1e-3,
+    controller: StepController = StepController(),
+    solver: Newton = Newton(),
+    max_steps: int = 4096,
+    adjoint: str = "reverse",
+    instantaneous: bool | None = None,
+    throw: bool = True,
+) -> TransientSolution:
+    """Integrate from t = 0 and return the states at the times ``save_at`` (s, increasing).
+
+    load: the problem's load parameter (obstacle travel, prescribed displacements) over time;
+    suction: the suction pressure (Pa) over time. ``instantaneous`` (default: when the material
+    has an instantaneous elastic response) first solves the dt = 0 response to the loads at
+    t = 0. With ``throw`` a failure raises ``SolverError`` saying where and why.
+    """
+    ts = jnp.atleast_1d(jnp.asarray(save_at, dtype=float))
+    check_positive("dt0", dt0, unit="s")
+    if adjoint not in ("reverse", "forward"):
+        raise ParameterError(f"adjoint = {adjoint!r} must be 'reverse' or 'forward'")
+    if instantaneous is None:
+        comp = getattr(problem.material, "compliance", None)
+        instantaneous = comp is None or bool(np.all(np.asarray(comp) > 0))
+    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous)
+    if throw:
+        if isinstance(sol.result, jax.core.Tracer):
+            xs = eqx.error_if(sol.x, sol.result != RESULTS.successful._value, "solve_transient failed")
+            sol = eqx.tree_at(lambda s: s.x, sol, xs)
+        elif int(sol.result) != RESULTS.successful._value:
+            raise SolverError(
+                f"solve_transient failed at t = {float(sol.t_final):.6g} s after {int(sol.accepted_steps)} accepted "
+                f"and {int(sol.rejected_steps)} rejected steps: {RESULTS._index_to_message[int(sol.result)]}; "
+                f"last residual norm {float(sol.residual_norm):.3e} pN"
+            )
+    return sol
