@@ -142,6 +142,19 @@ def edge_contact_weights(X_b):
     return jnp.array([1.0, 4.0, 1.0]) / 6.0 * L * ring_measure(R_eff)
 
 
+def edge_gauss_points(x_b, X_b, order):
+    """Current positions (order, 2) and reference areas (order,) (um^2) of ``order`` Gauss
+    points on a 3-node edge, for contact integrated along the surface."""
+    from .element import lagrange_1d
+    from .quadrature import gauss_legendre
+
+    s, ws = gauss_legendre(order)
+    N, dN = (jnp.asarray(a) for a in lagrange_1d(s))
+    tangent = dN @ X_b
+    dA = jnp.asarray(ws) * ring_measure(N @ X_b[:, 0]) * jnp.sqrt(jnp.sum(tangent * tangent, axis=-1))
+    return N @ x_b, dA
+
+
 def penalty_energy(gap, stiffness):
     """One-sided quadratic contact potential (pN um) per unit area: k/2 gap^2 where gap <= 0."""
     return 0.5 * stiffness * jnp.where(gap <= 0.0, gap * gap, 0.0)

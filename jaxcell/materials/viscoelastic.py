@@ -106,8 +106,10 @@ class GeneralizedMaxwell(AbstractMaterial):
         """K1, K2 with branch energy K1 |e_tr|^2 + 2 K2 e_n : e_tr and update e = a e_tr + b e_n."""
         c, mu = self.compliance, self.mu
         if self.scheme == "backward_euler":
-            K1 = 1.0 / (c + dt / mu)
-            a = c * K1
+            # A dashpot (c = 0) at dt = 0 is rigid: K1 = mu/dt -> inf is replaced by a finite
+            # mu / tiny so that values and derivatives stay finite (its update a = 0 is exact).
+            K1 = jnp.where(c > 0, 1.0 / (c + dt / mu), mu / jnp.maximum(dt, 1e-300))
+            a = jnp.where(c > 0, c * K1, 0.0)
             return K1, jnp.zeros_like(K1), a, jnp.zeros_like(a)
         # exponential integrator; h = dt / (c mu) is inf for a dashpot
         c_safe = jnp.where(c > 0, c, 1.0)

@@ -49,6 +49,10 @@ class StaticProblem(eqx.Module):
     dirichlet_values: jax.Array  # (n_dir,) prescribed displacement at load 1, um
     pattern: SparsityPattern
     force_scale: jax.Array  # pN, sets the Newton tolerance
+    spring_dofs: jax.Array | None = None  # soft grounding springs (dofs), see ``build``
+    spring_stiffness: jax.Array | None = None  # pN/um
+    spring_index: jax.Array | None = None  # positions of their diagonal entries in the pattern
+    contact_points: int = eqx.field(static=True, default=0)  # 0: nodes; n: n Gauss points per edge
     suction_plane: jax.Array | None = None  # z of the pipette mouth (um); suction acts beyond it
     suction_width: jax.Array | None = None  # width of the smooth step at the mouth, um
 
@@ -66,6 +70,10 @@ class StaticProblem(eqx.Module):
         surface_tags: Sequence[str] = ("surface",),
         penalty_factor: float = 1.0e3,
         overlap_tolerance: float = 1.0e-3,
+        springs: Sequence = (),
+        suction_plane=None,
+        suction_width=None,
+        contact_points: int = 0,
     ) -> "StaticProblem":
         """Build from a ``Mesh``.
 
@@ -73,6 +81,14 @@ class StaticProblem(eqx.Module):
         1 = z). With ``symmetry_axis`` the radial displacement of nodes on r = 0 is zero.
         penalty_factor: contact stiffness k = factor * (G + 2 gamma / L) / h_min, with L the
         body size and h_min the smallest node spacing; penetration is about p / k.
+        springs: (node, component, relative_stiffness) soft springs to ground with stiffness
+        relative_stiffness * (G + 2 gamma / L) * L (pN/um): they remove the rigid axial mode of
+        a cell held only by unilateral contact (e.g. in a pipette) with a negligible force.
+        suction_plane, suction_width: z of a pipette mouth (um) beyond which the surface feels
+        the suction pressure of ``Step.suction``, and the width of the smooth step there.
+        contact_points: 0 enforces contact at the surface nodes (tributary areas); n > 0 at n
+        Gauss points per edge, which also catches obstacles sharper than the node spacing
+        (a pipette tip) between nodes.
         """
         check_nonnegative("tension", tension, unit="pN/um")
         check_positive("penalty_factor", penalty_factor)
@@ -120,6 +136,16 @@ class StaticProblem(eqx.Module):
                     f"{-gap[worst]:.3g} um inside it; move it so that the gap is >= 0"
                 )
 
+        spring_dofs = np.asarray([2 * int(n) + int(c) for n, c, _ in springs], dtype=np.int64)
+        spring_k = np.asarray([float(k) * modulus * size for _, _, k in springs], dtype=float)
+        rows, cols = np.asarray(pattern.rows), np.asarray(pattern.cols)
+        spring_index = np.asarray(
+            [np.flatnonzero((rows == d) & (cols == d))[0] for d in spring_dofs], dtype=np.int64
+        )
+        if suction_plane is not None:
+            suction_width = 0.5 * h_min if suction_width is None else suction_width
+            check_positive("suction_width", suction_width, unit="um")
+
         return cls(
             reference_nodes=jnp.asarray(nodes),
             elements=jnp.asarray(elements, jnp.int32),
@@ -133,6 +159,12 @@ class StaticProblem(eqx.Module):
             dirichlet_values=jnp.asarray(dir_vals),
             pattern=pattern,
             force_scale=jnp.asarray(modulus * size * size),
+            spring_dofs=jnp.asarray(spring_dofs, jnp.int32) if len(springs) else None,
+            spring_stiffness=jnp.asarray(spring_k) if len(springs) else None,
+            spring_index=jnp.asarray(spring_index, jnp.int32) if len(springs) else None,
+            contact_points=int(contact_points),
+            suction_plane=None if suction_plane is None else jnp.asarray(suction_plane, dtype=float),
+            suction_width=None if suction_plane is None else jnp.asarray(suction_width, dtype=float),
         )
 
     # -- sizes and unpacking -------------------------------------------------------------
@@ -171,11 +203,16 @@ class StaticProblem(eqx.Module):
             # Suction dp pulls on the surface beyond the mouth plane: potential -dp * V_inside.
             e = e - suction * forms.edge_volume_beyond(x_b, self.suction_plane, self.suction_width)
         if self.obstacles:
-            w = forms.edge_contact_weights(X_b)
+            pts, w = self._contact_points(x_b, X_b)
             for obs, dz in zip(self.obstacles, self.travel):
-                gap = jax.vmap(obs.translated(dz * load).signed_distance)(x_b)
+                gap = jax.vmap(obs.translated(dz * load).signed_distance)(pts)
                 e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness))
         return e
+
+    def _contact_points(self, x_b, X_b):
+        if self.contact_points == 0:
+            return x_b, forms.edge_contact_weights(X_b)
+        return forms.edge_gauss_points(x_b, X_b, self.contact_points)
 
     def energy(self, x, args):
         """Total Lagrangian (incremental potential) Pi (pJ) at unknowns ``x``; ``args`` is a
@@ -191,14 +228,16 @@ class StaticProblem(eqx.Module):
         surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None, None))(
             pos[self.surface_edges], X[self.surface_edges], load, suction
         )
-        return jnp.sum(vol) + jnp.sum(surf)
+        total = jnp.sum(vol) + jnp.sum(surf)
+        if self.spring_dofs is not None:
+            total = total + 0.5 * jnp.sum(self.spring_stiffness * x[self.spring_dofs] ** 2)
+        return total
 
     def contact_energy(self, x, load, shifts):
         """Contact energy with obstacle i moved by ``shifts[i]`` (um) beyond its load travel."""
         u, _ = self.split(x)
         X = self.reference_nodes
-        pos = (X + u)[self.surface_edges]
-        w = jax.vmap(forms.edge_contact_weights)(X[self.surface_edges])
+        pos, w = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])
         e = 0.0
         for obs, dz, s in zip(self.obstacles, self.travel, shifts):
             gap = jax.vmap(jax.vmap(obs.translated(dz * load + s).signed_distance))(pos)
@@ -234,7 +273,16 @@ class StaticProblem(eqx.Module):
         )
         z_b = pos[self.surface_edges].reshape(-1, 6)
         k_b = jax.vmap(jax.hessian(edge))(z_b, X[self.surface_edges])
-        return self.pattern.assemble(k_e, k_b)
+        values = self.pattern.assemble(k_e, k_b)
+        if self.spring_dofs is not None:
+            values = values.at[self.spring_index].add(
+                jnp.where(self.pattern.dirichlet_row[self.spring_index], 0.0, self.spring_stiffness)
+            )
+        return values
+
+    def max_displacement(self, x):
+        """Largest nodal displacement component (um) in an increment ``x``."""
+        return jnp.max(jnp.abs(x[: 2 * self.n_nodes]))
 
     def residual_tolerance(self):
         return 1e-10 * self.force_scale
@@ -256,10 +304,15 @@ class StaticProblem(eqx.Module):
         return -jax.grad(self.contact_energy, argnums=2)(x, load, shifts)
 
     def gaps(self, x, load):
-        """(n_obs, n_surface_nodes) signed distances (um) of the surface nodes to each obstacle."""
+        """(n_obs, n_points) signed distances (um) of the surface nodes (and contact points) to
+        each obstacle."""
         u, _ = self.split(x)
         nodes = jnp.unique(np.asarray(self.surface_edges).ravel())
         pos = self.reference_nodes[nodes] + u[nodes]
+        if self.contact_points:
+            X = self.reference_nodes
+            pts, _ = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])
+            pos = jnp.concatenate([pos, pts.reshape(-1, 2)])
         return jnp.stack(
             [jax.vmap(o.translated(dz * load).signed_distance)(pos) for o, dz in zip(self.obstacles, self.travel)]
         ) if self.obstacles else jnp.zeros((0, nodes.shape[0]))

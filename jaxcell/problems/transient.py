@@ -103,9 +103,9 @@ def _error_norm(problem, x, args, h_new, controller):
 
 
 @eqx.filter_jit
-def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous):
+def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0):
     n_save = ts.shape[0]
-    x0 = problem.zeros().at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
+    x0 = x0.at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
     h0 = problem.initial_history()
     ok = RESULTS.successful._value
     if instantaneous:
@@ -190,6 +190,7 @@ def solve_transient(
     max_steps: int = 4096,
     adjoint: str = "reverse",
     instantaneous: bool | None = None,
+    x0=None,
     throw: bool = True,
 ) -> TransientSolution:
     """Integrate from t = 0 and return the states at the times ``save_at`` (s, increasing).
@@ -197,7 +198,9 @@ def solve_transient(
     load: the problem's load parameter (obstacle travel, prescribed displacements) over time;
     suction: the suction pressure (Pa) over time. ``instantaneous`` (default: when the material
     has an instantaneous elastic response) first solves the dt = 0 response to the loads at
-    t = 0. With ``throw`` a failure raises ``SolverError`` saying where and why.
+    t = 0. ``x0`` is the Newton guess at t = 0 (e.g. a cell seated against a pipette); the
+    initial state is the undeformed one. With ``throw`` a failure raises ``SolverError`` saying
+    where and why.
     """
     ts = jnp.atleast_1d(jnp.asarray(save_at, dtype=float))
     check_positive("dt0", dt0, unit="s")
@@ -206,7 +209,10 @@ def solve_transient(
     if instantaneous is None:
         comp = getattr(problem.material, "compliance", None)
         instantaneous = comp is None or bool(np.all(np.asarray(comp) > 0))
-    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous)
+    x0 = problem.zeros() if x0 is None else jnp.asarray(x0, dtype=float)
+    if not instantaneous and not isinstance(x0, jax.core.Tracer) and np.any(np.asarray(x0) != 0):
+        raise ParameterError("x0 (a Newton guess) is only used with the instantaneous step at t = 0")
+    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0)
     if throw:
         if isinstance(sol.result, jax.core.Tracer):
             xs = eqx.error_if(sol.x, sol.result != RESULTS.successful._value, "solve_transient failed")

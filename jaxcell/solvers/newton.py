@@ -38,6 +38,7 @@ class Newton(eqx.Module):
     """Newton strategy. ``rtol`` scales the system's tolerance; caps are static."""
 
     rtol: float = 1.0
+    max_step: float = float("inf")  # cap on the largest displacement increment per iteration, um
     max_iterations: int = eqx.field(static=True, default=30)
     max_backtracks: int = eqx.field(static=True, default=10)
     linear_solver: AbstractLinearSolver = SuperLU()
@@ -61,6 +62,10 @@ def newton_iterate(system, x0, load, solver: Newton):
         x, r, k, _, _ = state
         values = system.full_jacobian(x, load)
         dx = -solver.linear_solver.solve(system.pattern, values, r)
+        # A trust-region-like cap: a nearly free rigid mode (a cell held only by unilateral
+        # contact) must not be thrown far away before the contact engages.
+        biggest = system.max_displacement(dx)
+        dx = dx * jnp.minimum(1.0, solver.max_step / jnp.maximum(biggest, 1e-300))
         m0 = _merit(r)
 
         def ls_cond(ls):
