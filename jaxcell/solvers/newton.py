@@ -39,6 +39,7 @@ class Newton(eqx.Module):
 
     rtol: float = 1.0
     max_step: float = float("inf")  # cap on the largest displacement increment per iteration, um
+    step_tolerance: float = 1e-10  # um: an increment this small with residual < 100 tol is converged
     max_iterations: int = eqx.field(static=True, default=30)
     max_backtracks: int = eqx.field(static=True, default=10)
     linear_solver: AbstractLinearSolver = SuperLU()
@@ -86,7 +87,10 @@ def newton_iterate(system, x0, load, solver: Newton):
         x_new = jnp.where(accepted, x + alpha * dx, x)
         r_new = jnp.where(accepted, r_new, r)
         norm = jnp.sqrt(_merit(r_new))
-        done = norm <= tol
+        # At the round-off floor of stiff penalties the residual stalls slightly above tol
+        # while the increments vanish: that is convergence too.
+        tiny_step = system.max_displacement(alpha * dx) <= solver.step_tolerance
+        done = (norm <= tol) | (tiny_step & (norm <= 100.0 * tol))
         failed = ~accepted | ~jnp.all(jnp.isfinite(dx))
         return x_new, r_new, k + 1, done, failed
 
