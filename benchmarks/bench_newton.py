@@ -349,7 +349,8 @@ def render(sizes: list[dict], compiles: list[dict], info: dict, args) -> str:
     rows = []
     for s in sizes:
         t, c = s["timings"], s["check"]
-        overhead = t["superlu"].median - t["host_superlu"].median
+        # paired per round (the two ran in the same round-robin round), median over rounds
+        overhead = statistics.median(a - b for a, b in zip(t["superlu"].samples, t["host_superlu"].samples))
         rows.append(
             [
                 s["n_dofs"],
@@ -381,7 +382,7 @@ def render(sizes: list[dict], compiles: list[dict], info: dict, args) -> str:
     out.append(
         "SuperLU solve = `SuperLU().solve(pattern, values, r)` alone, jitted; its host work = the same "
         "scipy calls outside JAX (CSR of A read as CSC of A^T, COLAMD `splu`, transposed solve); "
-        "callback overhead = difference of the medians. nnz(L+U): fill of `splu` on A (baseline) and "
+        "callback overhead = median over rounds of (SuperLU solve - its host work) within a round. nnz(L+U): fill of `splu` on A (baseline) and "
         "on A^T (what `SuperLU` factorises). Rel. residual = ||A dx - r|| / ||r|| of the Newton "
         "iteration's dx (worse of SuperLU and KLU)."
     )

@@ -155,6 +155,18 @@ def edge_gauss_points(x_b, X_b, order):
     return N @ x_b, dA
 
 
-def penalty_energy(gap, stiffness):
-    """One-sided quadratic contact potential (pN um) per unit area: k/2 gap^2 where gap <= 0."""
-    return 0.5 * stiffness * jnp.where(gap <= 0.0, gap * gap, 0.0)
+def penalty_energy(gap, stiffness, smoothing=0.0):
+    """One-sided contact potential (pN um) per unit area of the penetration d = -gap.
+
+    smoothing = 0: k/2 d^2 for d >= 0 (C1). smoothing = eps > 0: a cubic onset k d^3 / (6 eps)
+    over 0 <= d <= eps joined C2 to k/2 d^2 - k eps d / 2 + k eps^2 / 6, so the contact
+    stiffness grows continuously from zero and semismooth cycling of points sliding in and out
+    of contact is avoided.
+    """
+    d = -gap
+    if isinstance(smoothing, (int, float)) and smoothing == 0.0:
+        return 0.5 * stiffness * jnp.where(d >= 0.0, d * d, 0.0)
+    eps = smoothing
+    cubic = stiffness * d**3 / (6.0 * eps)
+    quad = stiffness * (0.5 * d * d - 0.5 * eps * d + eps * eps / 6.0)
+    return jnp.where(d <= 0.0, 0.0, jnp.where(d <= eps, cubic, quad))

@@ -30,6 +30,7 @@ def aspiration_problem(
     refinement: int = 4,
     gap: float = 1e-3,
     contact_points: int = 8,
+    contact_smoothing: float = 0.0,
 ):
     """The problem and its pipette: the tip's rounding touches the cell to within ``gap`` (um)."""
     check_positive("cell_radius", cell_radius, unit="um")
@@ -51,6 +52,7 @@ def aspiration_problem(
         springs=[(bottom, 1, 1e-6)],
         suction_plane=zc,
         contact_points=contact_points,
+        contact_smoothing=contact_smoothing,
     )
     return problem, pipette
 

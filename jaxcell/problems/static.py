@@ -53,6 +53,7 @@ class StaticProblem(eqx.Module):
     spring_stiffness: jax.Array | None = None  # pN/um
     spring_index: jax.Array | None = None  # positions of their diagonal entries in the pattern
     contact_points: int = eqx.field(static=True, default=0)  # 0: nodes; n: n Gauss points per edge
+    contact_smoothing: float = eqx.field(static=True, default=0.0)  # um, see forms.penalty_energy
     suction_plane: jax.Array | None = None  # z of the pipette mouth (um); suction acts beyond it
     suction_width: jax.Array | None = None  # width of the smooth step at the mouth, um
 
@@ -74,6 +75,7 @@ class StaticProblem(eqx.Module):
         suction_plane=None,
         suction_width=None,
         contact_points: int = 0,
+        contact_smoothing: float = 0.0,
     ) -> "StaticProblem":
         """Build from a ``Mesh``.
 
@@ -163,6 +165,7 @@ class StaticProblem(eqx.Module):
             spring_stiffness=jnp.asarray(spring_k) if len(springs) else None,
             spring_index=jnp.asarray(spring_index, jnp.int32) if len(springs) else None,
             contact_points=int(contact_points),
+            contact_smoothing=float(contact_smoothing),
             suction_plane=None if suction_plane is None else jnp.asarray(suction_plane, dtype=float),
             suction_width=None if suction_plane is None else jnp.asarray(suction_width, dtype=float),
         )
@@ -206,7 +209,7 @@ class StaticProblem(eqx.Module):
             pts, w = self._contact_points(x_b, X_b)
             for obs, dz in zip(self.obstacles, self.travel):
                 gap = jax.vmap(obs.translated(dz * load).signed_distance)(pts)
-                e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness))
+                e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
         return e
 
     def _contact_points(self, x_b, X_b):
@@ -241,7 +244,7 @@ class StaticProblem(eqx.Module):
         e = 0.0
         for obs, dz, s in zip(self.obstacles, self.travel, shifts):
             gap = jax.vmap(jax.vmap(obs.translated(dz * load + s).signed_distance))(pos)
-            e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness))
+            e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
         return e
 
     # -- system interface for the Newton solver --------------------------------------------
