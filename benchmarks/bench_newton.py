@@ -310,6 +310,9 @@ def render(sizes: list[dict], compiles: list[dict], info: dict, args) -> str:
         t = s["timings"]
         ratio = t["newton_superlu"].median / t["splu_factor"].median
         ratio_klu = t["newton_klu"].median / t["splu_factor"].median
+        # Newton and splu run back to back in every round: the median of the per-round ratios
+        # is less sensitive to slow phases of the machine than the ratio of the medians
+        paired = statistics.median(a / b for a, b in zip(t["newton_superlu"].samples, t["splu_factor"].samples))
         rows.append(
             [
                 s["refinement"],
@@ -320,6 +323,7 @@ def render(sizes: list[dict], compiles: list[dict], info: dict, args) -> str:
                 ms(t["splu_factor_solve"]),
                 f"{ratio:.2f}",
                 "met" if ratio <= GOAL else "not met",
+                f"{paired:.2f}",
                 ms(t["newton_klu"]),
                 f"{ratio_klu:.2f}",
             ]
@@ -335,6 +339,7 @@ def render(sizes: list[dict], compiles: list[dict], info: dict, args) -> str:
                 "splu factor+solve",
                 "ratio",
                 f"goal <= {GOAL}",
+                "paired ratio",
                 "Newton iter (KLU)",
                 "ratio (KLU)",
             ],
@@ -342,7 +347,11 @@ def render(sizes: list[dict], compiles: list[dict], info: dict, args) -> str:
         )
     )
     out.append("")
-    out.append("ratio = median Newton iteration / median `splu` factorisation, same run.")
+    out.append(
+        "ratio = median Newton iteration / median `splu` factorisation, same run (the goal is judged "
+        "on it); paired ratio = median over rounds of the two timed back to back in one round; "
+        "ratio (KLU) = median Newton iteration with KLU / median `splu` factorisation."
+    )
     out.append("")
     out.append("### Where the time goes")
     out.append("")
@@ -475,7 +484,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smoke run: refinements 2-4, 3 repeats; prints only unless --write")
     ap.add_argument("--refinements", type=int, nargs="+", help="default 2 3 4 5 (quick: 2 3 4)")
-    ap.add_argument("--repeats", type=int, help="timed repeats per candidate (default 9, quick 3)")
+    ap.add_argument("--repeats", type=int, help="timed repeats per candidate (default 11, quick 3)")
     ap.add_argument("--warmup", type=int, default=1, help="untimed rounds before timing")
     ap.add_argument("--compile-refinement", type=int, help="refinement of the compile probes (default 4, quick 2)")
     ap.add_argument("--compile-runs", type=int, help="rounds of cold+warm compile probes (default 3, quick 1)")
@@ -492,7 +501,7 @@ def main(argv=None) -> int:
         return 0
 
     args.refinements = args.refinements or ([2, 3, 4] if args.quick else [2, 3, 4, 5])
-    args.repeats = args.repeats or (3 if args.quick else 9)
+    args.repeats = args.repeats or (3 if args.quick else 11)
     if args.compile_refinement is None:
         args.compile_refinement = 2 if args.quick else 4
     args.compile_runs = args.compile_runs or (1 if args.quick else 3)

@@ -18,7 +18,7 @@ from jaxcell import (
     plate_compression_problem,
     solve_static,
 )
-from jaxcell.solvers import KLU, RESULTS
+from jaxcell.solvers import KLU, RESULTS, SuperLU
 
 R0 = 4.0
 
@@ -66,7 +66,7 @@ def test_forward_mode_and_vmap_over_materials(plates):
 
 
 def test_klu_and_superlu_agree(plates):
-    a = float(_force(plates, 50.0, 10.0, R0, solver=Newton()))
+    a = float(_force(plates, 50.0, 10.0, R0, solver=Newton(linear_solver=SuperLU())))
     b = float(_force(plates, 50.0, 10.0, R0, solver=Newton(linear_solver=KLU())))
     assert a == pytest.approx(b, rel=1e-9)
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_nonnegative, check_positive, check_range
+from .._validate import ParameterError, _concrete, _fmt, check_nonnegative, check_positive, check_range
 
 __all__ = [
     "AbstractObstacle",
@@ -64,19 +64,6 @@ def _norm(a, b):
 def _split(x):
     x = jnp.asarray(x)
     return x[..., 0], x[..., 1]
-
-
-def _concrete(value):
-    if isinstance(value, jax.core.Tracer):
-        return None
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return None
-
-
-def _fmt(arr):
-    return f"{float(arr):g}" if arr.ndim == 0 else np.array2string(arr, precision=4)
 
 
 def _check_bounded(name, value, low=None, high=None, *, low_name=None, high_name=None,

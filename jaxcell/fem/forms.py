@@ -11,6 +11,7 @@ tension positive). With 1/kappa = 0 the constraint J = 1 is exact in the P1 sens
 import jax
 import jax.numpy as jnp
 
+from ..materials.tensor import det2, det3, inv2
 from .element import Q9P1
 from .kinematics import deformation_gradient, ring_measure
 
@@ -23,7 +24,7 @@ def _gauss_point_geometry(X_e):
     dN = jnp.asarray(ELEMENT.dN)
     R = N @ X_e[:, 0]
     J0 = jnp.einsum("ai,qaj->qij", X_e, dN)  # d(R,Z)/d(xi,eta)
-    return R, J0, jnp.linalg.det(J0), jnp.linalg.inv(J0)
+    return R, J0, det2(J0), inv2(J0)
 
 
 def element_deformation(x_e, X_e):
@@ -54,7 +55,7 @@ def _point_lagrangian(y, material, history, dt):
     """Mixed Lagrangian density (Pa) at one quadrature point from its 6 variables, the
     material's internal variables at the start of the step and the step size dt (s)."""
     F = jnp.array([[y[0], y[1], 0.0], [y[2], y[3], 0.0], [0.0, 0.0, y[4]]])
-    J = jnp.linalg.det(F)
+    J = det3(F)
     p = y[5]
     w = material.incremental_energy(F, history, dt)
     return w + p * (J - 1.0) - 0.5 * material.inverse_bulk_modulus * p * p
@@ -93,7 +94,7 @@ def element_updated_history(z_e, X_e, material, history, dt):
 def element_volume(x_e, X_e):
     """Current volume (um^3) of the ring swept by one element."""
     F, dV0 = element_deformation(x_e, X_e)
-    return jnp.sum(jnp.linalg.det(F) * dV0)
+    return jnp.sum(det3(F) * dV0)
 
 
 def edge_area(x_b):

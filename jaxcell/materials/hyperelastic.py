@@ -11,6 +11,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .._validate import check_positive, check_range
+from .tensor import det3
 
 
 def bulk_compliance(shear_modulus, poisson_ratio):
@@ -19,7 +20,7 @@ def bulk_compliance(shear_modulus, poisson_ratio):
 
 
 def _isochoric_invariants(F):
-    J = jnp.linalg.det(F)
+    J = det3(F)
     C = F.T @ F
     i1 = jnp.trace(C)
     i2 = 0.5 * (i1 * i1 - jnp.trace(C @ C))
@@ -75,7 +76,7 @@ class NeoHookean(AbstractMaterial):
         check_range("nu", self.nu, -1.0, 0.5, low_open=True)
 
     def isochoric_energy(self, F):
-        i1, _ = _isochoric_invariants(F)
+        i1 = det3(F) ** (-2.0 / 3.0) * jnp.sum(F * F)
         return 0.5 * self.G * (i1 - 3.0)
 
     @property

@@ -60,3 +60,39 @@ def exp_axisymmetric(M):
     sinhc = _safe(q, 1e-8, lambda x: 1.0 + x / 6.0 + x * x / 120.0, lambda x: jnp.sinh(jnp.sqrt(x)) / jnp.sqrt(x))
     em = jnp.exp(m)
     return _assemble(em * cosh, em * sinhc, M, jnp.exp(t))
+
+
+def det3(A):
+    """Determinant of a 3x3 matrix by cofactors (cheaper and smoother under autodiff than an
+    LU factorisation for tiny matrices)."""
+    return (
+        A[..., 0, 0] * (A[..., 1, 1] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 1])
+        - A[..., 0, 1] * (A[..., 1, 0] * A[..., 2, 2] - A[..., 1, 2] * A[..., 2, 0])
+        + A[..., 0, 2] * (A[..., 1, 0] * A[..., 2, 1] - A[..., 1, 1] * A[..., 2, 0])
+    )
+
+
+def det2(A):
+    """Determinant of (..., 2, 2) matrices."""
+    return A[..., 0, 0] * A[..., 1, 1] - A[..., 0, 1] * A[..., 1, 0]
+
+
+def inv2(A):
+    """Inverse of (..., 2, 2) matrices."""
+    d = det2(A)[..., None, None]
+    adj = jnp.stack(
+        [jnp.stack([A[..., 1, 1], -A[..., 0, 1]], -1), jnp.stack([-A[..., 1, 0], A[..., 0, 0]], -1)], -2
+    )
+    return adj / d
+
+
+def inv3(A):
+    """Inverse of a 3x3 matrix by the adjugate."""
+    cof = jnp.array(
+        [
+            [A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1], A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2], A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]],
+            [A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2], A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0], A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]],
+            [A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0], A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1], A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]],
+        ]
+    )
+    return cof / det3(A)

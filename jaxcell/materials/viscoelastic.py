@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from .._validate import ParameterError, check_range
 from .hyperelastic import AbstractMaterial, bulk_compliance
-from .tensor import EYE, ddot, dev, exp_axisymmetric, log_axisymmetric
+from .tensor import EYE, ddot, det3, dev, exp_axisymmetric, inv3, log_axisymmetric
 
 SCHEMES = ("backward_euler", "exponential")
 
@@ -121,7 +121,7 @@ class GeneralizedMaxwell(AbstractMaterial):
 
     def _equilibrium_energy(self, F):
         if self.finite_strain:
-            J = jnp.linalg.det(F)
+            J = det3(F)
             return 0.5 * self.G_inf * (J ** (-2.0 / 3.0) * jnp.trace(F.T @ F) - 3.0)
         E = 0.5 * (F.T @ F - EYE)
         return self.G_inf * ddot(dev(E), dev(E))
@@ -151,7 +151,7 @@ class GeneralizedMaxwell(AbstractMaterial):
             if self.finite_strain:
                 vol = jnp.trace(eps_tr) / 3.0 * EYE
                 be = exp_axisymmetric(2.0 * (e + vol))
-                Finv = jnp.linalg.inv(F)
+                Finv = inv3(F)
                 A_new = Finv @ be @ Finv.T
             else:
                 A_new = A + (dev(eps_tr) - e)

@@ -8,7 +8,6 @@ starts, z = tip_z + h/2) as the potential -dp * V_inside.
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .._validate import check_positive

@@ -20,6 +20,7 @@ from .._validate import ParameterError, check_nonnegative, check_positive
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..materials import AbstractMaterial
+from ..materials.tensor import det3
 from ..solvers.newton import RESULTS, Newton, SolverError, continuation_solve
 
 
@@ -331,7 +332,7 @@ class StaticProblem(eqx.Module):
         u, _ = self.split(x)
         pos = self.reference_nodes + u
         F, _ = jax.vmap(forms.element_deformation)(pos[self.elements], self.reference_nodes[self.elements])
-        return jnp.min(jnp.linalg.det(F))
+        return jnp.min(det3(F))
 
 
 class StaticSolution(eqx.Module):

@@ -4,7 +4,6 @@ import abc
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 
@@ -65,3 +64,15 @@ class SuperLU(AbstractLinearSolver):
             solve=lambda _, rhs: call(rhs, False),
             transpose_solve=lambda _, rhs: call(rhs, True),
         )
+
+
+class AutoLinearSolver(AbstractLinearSolver):
+    """KLU below ``threshold`` unknowns, SuperLU above (measured on 2 CPU cores: equal near
+    1,000 unknowns, SuperLU 3-5 times faster from 3,600 on). KLU programs also go into JAX's
+    persistent compilation cache, which refuses programs with host callbacks (SuperLU)."""
+
+    threshold: int = eqx.field(static=True, default=1500)
+
+    def solve(self, pattern, values, b):
+        solver = KLU() if pattern.n_dofs < self.threshold else SuperLU()
+        return solver.solve(pattern, values, b)

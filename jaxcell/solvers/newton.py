@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .linear import KLU, AbstractLinearSolver, SuperLU
+from .linear import AbstractLinearSolver, AutoLinearSolver
 
 
 class RESULTS(eqx.Enumeration):
@@ -42,7 +42,7 @@ class Newton(eqx.Module):
     step_tolerance: float = 1e-10  # um: an increment this small with residual < 100 tol is converged
     max_iterations: int = eqx.field(static=True, default=30)
     max_backtracks: int = eqx.field(static=True, default=10)
-    linear_solver: AbstractLinearSolver = SuperLU()
+    linear_solver: AbstractLinearSolver = AutoLinearSolver()
 
 
 def _merit(r):
