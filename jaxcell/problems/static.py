@@ -311,7 +311,7 @@ class StaticProblem(eqx.Module):
         """(n_obs, n_points) signed distances (um) of the surface nodes (and contact points) to
         each obstacle."""
         u, _ = self.split(x)
-        nodes = jnp.unique(np.asarray(self.surface_edges).ravel())
+        nodes = self.surface_edges.ravel()  # shared nodes repeat; harmless for a minimum
         pos = self.reference_nodes[nodes] + u[nodes]
         if self.contact_points:
             X = self.reference_nodes
