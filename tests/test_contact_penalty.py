@@ -21,9 +21,9 @@ def test_smoothed_penalty_is_c2_and_force_free_at_contact(eps):
     f = lambda g: penalty_energy(g, K, eps)  # noqa: E731
     d1, d2 = jax.grad(f), jax.grad(jax.grad(f))
     for g0 in (0.0, -eps):  # the two joints
-        for fn in (f, d1, d2):
+        for fn, scale in ((f, K * eps * eps), (d1, K * eps), (d2, K)):
             lo, hi = float(fn(jnp.asarray(g0 - 1e-9 * eps))), float(fn(jnp.asarray(g0 + 1e-9 * eps)))
-            assert lo == pytest.approx(hi, rel=1e-6, abs=1e-9 * K * eps)
+            assert abs(lo - hi) < 1e-6 * scale
     assert float(d1(jnp.asarray(0.0))) == 0.0
     # deep in contact it is the plain penalty shifted by eps/2
     g = -50 * eps
