@@ -59,3 +59,33 @@ def test_suction_potential_pulls_with_dp_times_mouth_area():
     R, zm = 4.27, float(problem.suction_plane)
     assert dV == pytest.approx(np.pi * (R**2 - zm**2), rel=0.01)
     assert float(volume(-10.0)) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_gradient_through_the_whole_time_loop():
+    """d(force at t = 1 s)/d(G, mu) of a stretch ramped over 0.2 s and held, by reverse mode
+    through the checkpointed time loop (implicit function theorem at every step) and by
+    forward mode, against central differences, relative 1e-6."""
+    import equinox as eqx
+
+    mesh = rectangle(1.0, 1.0, 1, 1)
+    top, bottom = mesh.nodes_tagged("top"), mesh.nodes_tagged("bottom")
+    fixed = [(n, 1, 0.0) for n in bottom] + [(n, 1, 0.5) for n in top]
+    base = StaticProblem.build(mesh, maxwell(G, MU), fixed=fixed, surface_tags=("right",))
+    rows = jnp.asarray(np.searchsorted(np.asarray(base.dirichlet_dofs), 2 * top + 1))
+    ramp = LoadProgram.ramp_hold(1.0, 0.2)
+    ctrl = StepController(adaptive=False, dt_max=0.02)
+
+    def force(g, mu, adjoint):
+        p = eqx.tree_at(lambda p: p.material, base, maxwell(g, mu))
+        sol = solve_transient(p, jnp.array([0.3, 1.0]), load=ramp, dt0=0.01, controller=ctrl, adjoint=adjoint)
+        return sol.reactions[-1, rows].sum()
+
+    grad = jax.grad(force, argnums=(0, 1))(G, MU, "reverse")
+    tangent = jax.jvp(lambda g: force(g, MU, "forward"), (G,), (1.0,))[1]
+    h = 1e-5
+    fd_G = (force(G + h, MU, "forward") - force(G - h, MU, "forward")) / (2 * h)
+    fd_mu = (force(G, MU + h, "forward") - force(G, MU - h, "forward")) / (2 * h)
+    print("d force/dG", float(grad[0]), float(tangent), float(fd_G), "d force/dmu", float(grad[1]), float(fd_mu))
+    assert float(grad[0]) == pytest.approx(float(fd_G), rel=1e-6)
+    assert float(grad[1]) == pytest.approx(float(fd_mu), rel=1e-6)
+    assert float(tangent) == pytest.approx(float(grad[0]), rel=1e-9)

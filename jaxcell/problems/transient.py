@@ -208,7 +208,8 @@ def solve_transient(
         raise ParameterError(f"adjoint = {adjoint!r} must be 'reverse' or 'forward'")
     if instantaneous is None:
         comp = getattr(problem.material, "compliance", None)
-        instantaneous = comp is None or bool(np.all(np.asarray(comp) > 0))
+        # A traced compliance is a finite modulus being differentiated or vmapped.
+        instantaneous = comp is None or isinstance(comp, jax.core.Tracer) or bool(np.all(np.asarray(comp) > 0))
     x0 = problem.zeros() if x0 is None else jnp.asarray(x0, dtype=float)
     if not instantaneous and not isinstance(x0, jax.core.Tracer) and np.any(np.asarray(x0) != 0):
         raise ParameterError("x0 (a Newton guess) is only used with the instantaneous step at t = 0")
