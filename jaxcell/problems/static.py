@@ -276,7 +276,7 @@ class StaticProblem(eqx.Module):
             z_e, X[self.elements], self.material, history, dt
         )
         z_b = pos[self.surface_edges].reshape(-1, 6)
-        k_b = jax.vmap(jax.hessian(edge))(z_b, X[self.surface_edges])
+        k_b = jax.vmap(jax.jacfwd(jax.jacfwd(edge)))(z_b, X[self.surface_edges])
         values = self.pattern.assemble(k_e, k_b)
         if self.spring_dofs is not None:
             values = values.at[self.spring_index].add(
