@@ -152,7 +152,6 @@ def test_sphere_between_plates_hertz_volume_and_penetration():
     within 0.5% at 30% compression, penetration below 1% of the smallest node spacing."""
     R = 4.0
     problem = plate_compression_problem(R, NeoHookean(G=100.0), max_approach=0.6 * R * 2, refinement=5)
-    h_min = float(problem.reference_nodes.shape[0]) and None
     loads = jnp.array([0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.667, 0.833, 1.0]) * 0.5
     res = compress_between_plates(problem, loads)
     ratio = np.asarray(res.force_pN / res.hertz_pN)
@@ -164,7 +163,6 @@ def test_sphere_between_plates_hertz_volume_and_penetration():
     assert np.all(np.abs(np.asarray(res.volume_change)) < 0.005)
     mesh = half_disc(R, refinement=5, pole_grading=8.0, surface_grading=2.0)
     assert float(res.max_penetration_um.max()) < 0.01 * mesh.min_edge_length()
-    del h_min
     # Large strain: the neo-Hookean sphere is stiffer than small-strain Hertz at 20-30%.
     assert np.all(ratio[strain >= 0.2] > 1.1)
 

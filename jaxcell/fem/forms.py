@@ -107,17 +107,6 @@ def edge_area(x_b):
     return jnp.sum(jnp.asarray(ELEMENT.edge_weights) * ring_measure(N @ x_b[:, 0]) * length)
 
 
-def edge_swept_volume(x_b):
-    """Contribution pi * int r^2 dz (um^3) of one edge to the volume of revolution enclosed by
-    a closed, counter-clockwise meridian boundary (Green's theorem); edges on the axis add 0.
-    """
-    N = jnp.asarray(ELEMENT.edge_N)
-    dN = jnp.asarray(ELEMENT.edge_dN)
-    r = N @ x_b[:, 0]
-    dz = dN @ x_b[:, 1]
-    return jnp.pi * jnp.sum(jnp.asarray(ELEMENT.edge_weights) * r * r * dz)
-
-
 def edge_volume_beyond(x_b, plane_z, width):
     """Volume (um^3) enclosed between this edge's surface of revolution and the axis, counted
     where z > ``plane_z`` with a smooth step of ``width`` (um); summed over a closed CCW
