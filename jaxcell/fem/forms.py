@@ -12,8 +12,9 @@ import jax
 import jax.numpy as jnp
 
 from ..materials.tensor import det2, det3, inv2
-from .element import Q9P1
+from .element import Q9P1, lagrange_1d
 from .kinematics import deformation_gradient, ring_measure
+from .quadrature import gauss_legendre
 
 ELEMENT = Q9P1.make()
 
@@ -25,6 +26,16 @@ def _gauss_point_geometry(X_e):
     R = N @ X_e[:, 0]
     J0 = jnp.einsum("ai,qaj->qij", X_e, dN)  # d(R,Z)/d(xi,eta)
     return R, J0, det2(J0), inv2(J0)
+
+
+def _volumes(R, detJ0):
+    return jnp.asarray(ELEMENT.weights) * detJ0 * ring_measure(R)
+
+
+def reference_volumes(X_e):
+    """Reference volumes dV0 (nq,) (um^3) of the element's quadrature points."""
+    R, _, detJ0, _ = _gauss_point_geometry(X_e)
+    return _volumes(R, detJ0)
 
 
 def element_deformation(x_e, X_e):
@@ -39,8 +50,7 @@ def element_deformation(x_e, X_e):
     grad_x = jnp.einsum("qij,qjk->qik", dx_dxi, J0inv)
     r = N @ x_e[:, 0]
     F = jax.vmap(deformation_gradient)(grad_x, r, R)
-    dV0 = jnp.asarray(ELEMENT.weights) * detJ0 * ring_measure(R)
-    return F, dV0
+    return F, _volumes(R, detJ0)
 
 
 def _point_variables(z_e, X_e):
@@ -65,7 +75,7 @@ def element_lagrangian(z_e, X_e, material, history, dt):
     """Mixed Lagrangian (pJ = pN um) of one element; z_e = (18 current coordinates (um), 3
     pressure coefficients (Pa)), X_e (9, 2) reference coordinates (um), ``history`` the
     internal variables at the quadrature points (leading axis nq)."""
-    _, dV0 = element_deformation(X_e, X_e)
+    dV0 = reference_volumes(X_e)
     y = _point_variables(z_e, X_e)
     dens = jax.vmap(_point_lagrangian, in_axes=(0, None, 0, None))(y, material, history, dt)
     return jnp.sum(dens * dV0)
@@ -79,7 +89,7 @@ def element_tangent(z_e, X_e, material, history, dt):
     the point, exact lifting to the element, and far cheaper than a 21-dof Hessian. For six
     inputs forward-over-forward is about 2.5 times faster on the CPU than forward-over-reverse.
     """
-    _, dV0 = element_deformation(X_e, X_e)
+    dV0 = reference_volumes(X_e)
     B = jax.jacfwd(_point_variables)(z_e, X_e)  # (nq, 6, 21), constant in z_e
     y = jnp.einsum("qij,j->qi", B, z_e)
     H = jax.vmap(jax.jacfwd(jax.jacfwd(_point_lagrangian)), in_axes=(0, None, 0, None))(y, material, history, dt)
@@ -136,9 +146,6 @@ def edge_contact_weights(X_b):
 def edge_gauss_points(x_b, X_b, order):
     """Current positions (order, 2) and reference areas (order,) (um^2) of ``order`` Gauss
     points on a 3-node edge, for contact integrated along the surface."""
-    from .element import lagrange_1d
-    from .quadrature import gauss_legendre
-
     s, ws = gauss_legendre(order)
     N, dN = (jnp.asarray(a) for a in lagrange_1d(s))
     tangent = dN @ X_b

@@ -207,10 +207,16 @@ class StaticProblem(eqx.Module):
             # Suction dp pulls on the surface beyond the mouth plane: potential -dp * V_inside.
             e = e - suction * forms.edge_volume_beyond(x_b, self.suction_plane, self.suction_width)
         if self.obstacles:
-            pts, w = self._contact_points(x_b, X_b)
-            for obs, dz in zip(self.obstacles, self.travel):
-                gap = jax.vmap(obs.translated(dz * load).signed_distance)(pts)
-                e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
+            e = e + self._edge_contact_energy(x_b, X_b, load, jnp.zeros(len(self.obstacles)))
+        return e
+
+    def _edge_contact_energy(self, x_b, X_b, load, shifts):
+        """Contact energy of one edge, obstacle i at ``travel_i * load + shifts[i]`` (um)."""
+        pts, w = self._contact_points(x_b, X_b)
+        e = 0.0
+        for obs, dz, s in zip(self.obstacles, self.travel, shifts):
+            gap = jax.vmap(obs.translated(dz * load + s).signed_distance)(pts)
+            e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
         return e
 
     def _contact_points(self, x_b, X_b):
@@ -241,17 +247,12 @@ class StaticProblem(eqx.Module):
         """Contact energy with obstacle i moved by ``shifts[i]`` (um) beyond its load travel."""
         u, _ = self.split(x)
         X = self.reference_nodes
-        pos, w = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])
-        e = 0.0
-        for obs, dz, s in zip(self.obstacles, self.travel, shifts):
-            gap = jax.vmap(jax.vmap(obs.translated(dz * load + s).signed_distance))(pos)
-            e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
-        return e
+        per_edge = jax.vmap(self._edge_contact_energy, in_axes=(0, 0, None, None))(
+            (X + u)[self.surface_edges], X[self.surface_edges], load, shifts
+        )
+        return jnp.sum(per_edge)
 
     # -- system interface for the Newton solver --------------------------------------------
-    def _dirichlet_mask(self):
-        return jnp.zeros(self.n_dofs, bool).at[self.dirichlet_dofs].set(True)
-
     def prescribed(self, args):
         load = args.load if isinstance(args, Step) else args
         return self.dirichlet_values * load
