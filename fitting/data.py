@@ -137,12 +137,14 @@ class Preprocessed:
     contact_height_um: float
 
 
-def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=5.0, meta=None) -> Preprocessed:
+def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=5.0, spring_constant=None, meta=None) -> Preprocessed:
     """Approach segment (height decreasing) -> force-depth curve from first contact.
 
     The baseline (tilt and offset) is a line fitted to force against height over the first
     ``baseline_fraction`` of the approach and subtracted. The contact point is the last point
-    before the corrected force rises for good above ``threshold`` baseline noise levels.
+    before the corrected force rises for good above ``threshold`` baseline noise levels. With
+    the cantilever's ``spring_constant`` (N/m) the depth is the indentation: the height travelled
+    since contact less the cantilever's deflection F / k.
     """
     h, f, t = (np.asarray(a, dtype=float) for a in (height_um, force_pN, time_s))
     n_base = max(3, int(baseline_fraction * h.size))
@@ -155,6 +157,10 @@ def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=
         raise ParameterError("preprocess: no contact found (the corrected force never rises above the baseline noise)")
     k = int(below[-1])
     depth = h[k] - h[k:]
+    if spring_constant is not None:
+        if not float(spring_constant) > 0:
+            raise ParameterError(f"preprocess: spring_constant = {spring_constant} N/m must be > 0")
+        depth = depth - (corrected[k:] - corrected[k]) / float(spring_constant) * 1e-6  # pN / (N/m) = 1e-6 um
     keep = np.concatenate([[True], np.diff(t[k:]) > 0])
     curve = ForceCurve(t[k:][keep] - t[k], depth[keep], corrected[k:][keep], dict(meta or {}))
     return Preprocessed(curve, float(slope), float(offset), noise, float(h[k]))
@@ -162,7 +168,8 @@ def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=
 
 def load_afm(path, *, index=0, baseline_fraction=0.5, threshold=5.0) -> Preprocessed:
     """An instrument file read by afmformats (JPK, Asylum, Optics11, ...): curve ``index``,
-    its approach segment, converted to um and pN and preprocessed (see ``preprocess``).
+    its approach segment, converted to um and pN and preprocessed (see ``preprocess``; the
+    depth is corrected for the cantilever deflection with the file's spring constant).
     The retract segment is not used yet."""
     try:
         import afmformats
@@ -184,4 +191,7 @@ def load_afm(path, *, index=0, baseline_fraction=0.5, threshold=5.0) -> Preproce
         value = fd.metadata.get(key)
         if value is not None:
             meta[name] = float(value) * scale
-    return preprocess(height, force, time, baseline_fraction=baseline_fraction, threshold=threshold, meta=meta)
+    return preprocess(
+        height, force, time, baseline_fraction=baseline_fraction, threshold=threshold,
+        spring_constant=meta.get("spring_constant_N_per_m"), meta=meta,
+    )

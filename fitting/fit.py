@@ -1,13 +1,16 @@
-"""Least-squares calibration: parameters free or fixed, log transforms, Levenberg-Marquardt
-(a host loop over jitted simulations and forward-mode Jacobians), and the Gauss-Newton (Laplace) covariance with standard errors, 95% intervals
-and correlations.
+"""Least-squares calibration: parameters free, fixed or tied; log, bounded or unbounded
+transforms; Levenberg-Marquardt (a host loop over jitted simulations and forward-mode
+Jacobians, or optimistix's); multi-start; the Gauss-Newton (Laplace) covariance with standard
+errors, 95% intervals and correlations; loss profiles; gradient-based minimisation with optax.
 
 ``residuals(values) -> (m,)`` is any differentiable function of a dict of parameter values
 (e.g. simulated minus measured forces, pN); forward-mode Jacobians go through the implicit
-time loop of jaxcell (``adjoint="forward"``).
+time loop of jaxcell (``adjoint="forward"``). Several curves are fitted together by
+concatenating their residuals (``joint_residuals``).
 """
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -15,64 +18,183 @@ import numpy as np
 
 from jaxcell import ParameterError
 
+CHI2_1_95 = 3.841458820694124  # 95% quantile of chi-squared with one degree of freedom
+
 
 @dataclasses.dataclass(frozen=True)
 class FitResult:
-    values: dict  # fitted values of all parameters (fixed ones included)
-    stderr: dict  # standard errors of the free parameters (delta method through the log transform)
-    ci95: dict  # (low, high) 95% intervals of the free parameters (symmetric in log space)
+    values: dict  # fitted values of all parameters (fixed and tied ones included)
+    stderr: dict  # standard errors of the free parameters (delta method through the transform)
+    ci95: dict  # (low, high) 95% Wald intervals of the free parameters, symmetric in the fitted coordinate
     correlation: np.ndarray  # (k, k) between the free parameters, in the order of ``free``
     free: tuple
     rmse: float  # root-mean-square residual at the optimum
     noise: float  # residual standard deviation with m - k degrees of freedom
     iterations: int
     residuals: np.ndarray
+    converged: bool = True
+    message: str = ""
+    cost: float = float("nan")  # sum of squared residuals
+    jacobian: np.ndarray | None = None  # d residuals / d fitted coordinates at the optimum
+    starts: tuple = ()  # multi-start: (start values, cost, converged) of every start
+
+    def to_json(self) -> dict:
+        """The fit as plain JSON types (the command line's output)."""
+        return {
+            "params": {k: float(v) for k, v in self.values.items()},
+            "free": list(self.free),
+            "stderr": {k: float(v) for k, v in self.stderr.items()},
+            "ci95": {k: [float(a), float(b)] for k, (a, b) in self.ci95.items()},
+            "correlation": np.asarray(self.correlation).tolist(),
+            "rmse_pN": self.rmse,
+            "noise_pN": self.noise,
+            "cost": self.cost,
+            "iterations": self.iterations,
+            "converged": bool(self.converged),
+            "message": self.message,
+        }
 
 
-def fit_least_squares(residuals, initial: dict, free, *, tied=None, rtol=1e-8, atol=1e-8, max_steps=100) -> FitResult:
-    """Minimise sum(residuals(values)^2) over the ``free`` parameters (positive, fitted in
-    log space); the others stay at their ``initial`` values, except the ``tied`` ones, given as
-    functions of the other values (e.g. ``{"mu": lambda v: 0.168 * v["G"]}`` holds tau = mu/G
-    fixed, as the thesis did)."""
-    tied = dict(tied or {})
-    for name in tied:
-        if name in free:
-            raise ParameterError(f"parameter {name!r} cannot be both free and tied")
-    free = tuple(free)
-    for name in free:
-        if name not in initial:
-            raise ParameterError(f"free parameter {name!r} is not among the initial values {sorted(initial)}")
-        if not float(initial[name]) > 0:
-            raise ParameterError(f"{name} = {initial[name]} must be > 0 (it is fitted in log space)")
-    fixed = {k: jnp.asarray(v, dtype=float) for k, v in initial.items() if k not in free}
+class _Coordinates:
+    """The map between the fitted coordinates theta (unbounded reals) and parameter values:
+    log for positive parameters, a scaled logistic for bounded ones (in log space when the lower
+    bound is positive), identity for ``bounds=(None, None)``."""
 
-    def unpack(theta):
-        values = {**fixed, **{name: jnp.exp(theta[i]) for i, name in enumerate(free)}}
-        return {**values, **{name: rule(values) for name, rule in tied.items()}}
+    def __init__(self, initial, free, tied, bounds):
+        self.free = tuple(free)
+        self.tied = dict(tied or {})
+        bounds = dict(bounds or {})
+        for name in self.tied:
+            if name in self.free:
+                raise ParameterError(f"parameter {name!r} cannot be both free and tied")
+        for name in bounds:
+            if name not in self.free:
+                raise ParameterError(f"bounds given for {name!r}, which is not a free parameter {list(self.free)}")
+        self.kinds = []
+        for name in self.free:
+            if name not in initial:
+                raise ParameterError(f"free parameter {name!r} is not among the initial values {sorted(initial)}")
+            v = float(initial[name])
+            lo, hi = bounds.get(name, (0.0, None))
+            if lo is None and hi is None:
+                self.kinds.append(("identity", None, None))
+            elif lo is not None and hi is not None:
+                if not lo < v < hi:
+                    raise ParameterError(f"{name} = {v} must lie strictly inside its bounds ({lo}, {hi})")
+                self.kinds.append(("log-logistic" if lo > 0 else "logistic", float(lo), float(hi)))
+            elif lo == 0.0 and hi is None:
+                if not v > 0:
+                    raise ParameterError(f"{name} = {v} must be > 0 (it is fitted in log space; give bounds otherwise)")
+                self.kinds.append(("log", None, None))
+            else:
+                raise ParameterError(f"bounds for {name} must be (low, high), (None, None) or absent, got ({lo}, {hi})")
+        self.fixed = {k: jnp.asarray(v, dtype=float) for k, v in initial.items() if k not in self.free}
 
-    def fn(theta, _):
-        return residuals(unpack(theta))
+    def value(self, i, t):
+        kind, lo, hi = self.kinds[i]
+        if kind == "identity":
+            return t
+        if kind == "log":
+            return jnp.exp(t)
+        s = jax.nn.sigmoid(t)
+        if kind == "logistic":
+            return lo + (hi - lo) * s
+        return lo * (hi / lo) ** s
 
-    theta = np.log(np.asarray([float(initial[n]) for n in free]))
-    f = jax.jit(lambda th: fn(th, None))
-    jac = jax.jit(jax.jacfwd(lambda th: fn(th, None)))
-    theta, r, J, iterations = _levenberg_marquardt(f, jac, theta, rtol=rtol, atol=atol, max_steps=max_steps)
-    m, k = r.size, len(free)
+    def theta(self, values):
+        out = []
+        for i, name in enumerate(self.free):
+            kind, lo, hi = self.kinds[i]
+            v = float(values[name])
+            if kind == "identity":
+                out.append(v)
+            elif kind == "log":
+                out.append(math.log(v))
+            else:
+                s = (v - lo) / (hi - lo) if kind == "logistic" else math.log(v / lo) / math.log(hi / lo)
+                s = min(max(s, 1e-12), 1.0 - 1e-12)
+                out.append(math.log(s / (1.0 - s)))
+        return np.asarray(out, dtype=float)
+
+    def unpack(self, theta):
+        values = {**self.fixed, **{name: self.value(i, theta[i]) for i, name in enumerate(self.free)}}
+        return {**values, **{name: rule(values) for name, rule in self.tied.items()}}
+
+
+def joint_residuals(*functions, scales=None):
+    """One residual function for several curves fitted together: the residuals of each
+    divided by its ``scales`` entry (e.g. its noise level, pN) and concatenated."""
+    if not functions:
+        raise ParameterError("joint_residuals needs at least one residual function")
+    scales = [1.0] * len(functions) if scales is None else list(scales)
+    if len(scales) != len(functions):
+        raise ParameterError(f"joint_residuals: {len(scales)} scales for {len(functions)} residual functions")
+    for s in scales:
+        if not float(s) > 0:
+            raise ParameterError(f"joint_residuals: scale = {s} must be > 0")
+    return lambda values: jnp.concatenate([jnp.ravel(f(values)) / s for f, s in zip(functions, scales)])
+
+
+def fit_least_squares(
+    residuals, initial: dict, free, *, tied=None, bounds=None, method="lm", rtol=1e-8, atol=1e-8, max_steps=100, throw=True
+) -> FitResult:
+    """Minimise sum(residuals(values)^2) over the ``free`` parameters; the others stay at their
+    ``initial`` values, except the ``tied`` ones, given as functions of the other values (e.g.
+    ``{"mu": lambda v: 0.168 * v["G"]}`` holds tau = mu/G fixed, as the thesis did).
+
+    Free parameters are fitted in log space (they must be positive) unless ``bounds`` give
+    ``(low, high)`` (a logistic map, in log space when low > 0) or ``(None, None)`` (unbounded).
+    ``method``: ``"lm"`` (host-loop Levenberg-Marquardt) or ``"optimistix"`` (its
+    Levenberg-Marquardt, jitted whole). With ``throw=False`` a fit that does not converge is
+    returned with ``converged=False`` and a message instead of raising.
+    """
+    coords = _Coordinates(initial, free, tied, bounds)
+    f = jax.jit(lambda th: jnp.ravel(residuals(coords.unpack(th))))
+    jac = jax.jit(jax.jacfwd(lambda th: jnp.ravel(residuals(coords.unpack(th)))))
+    theta0 = coords.theta(initial)
+    if method == "lm":
+        theta, r, J, iterations, converged, message = _levenberg_marquardt(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
+    elif method == "optimistix":
+        theta, iterations, converged, message = _optimistix_lm(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
+        r, J = np.asarray(f(theta)), np.asarray(jac(theta))
+    else:
+        raise ParameterError(f"method = {method!r}; expected 'lm' or 'optimistix'")
+    if not converged and throw:
+        raise ParameterError(f"fit_least_squares: {message}")
+    return _result(coords, theta, r, J, iterations, converged, message)
+
+
+def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
+    m, k = r.size, len(coords.free)
     dof = max(m - k, 1)
-    sigma2 = float(r @ r) / dof
-    cov_theta = sigma2 * np.linalg.inv(J.T @ J)
-    sd_theta = np.sqrt(np.diag(cov_theta))
-    values = {k_: float(v) for k_, v in unpack(theta).items()}
-    stderr = {n: values[n] * sd_theta[i] for i, n in enumerate(free)}
-    ci95 = {n: (values[n] * np.exp(-1.96 * sd_theta[i]), values[n] * np.exp(1.96 * sd_theta[i])) for i, n in enumerate(free)}
-    corr = cov_theta / np.outer(sd_theta, sd_theta)
-    return FitResult(values, stderr, ci95, corr, free, float(np.sqrt(np.mean(r * r))), float(np.sqrt(sigma2)), iterations, r)
+    cost = float(r @ r)
+    sigma2 = cost / dof
+    JTJ = J.T @ J
+    cov_theta = sigma2 * np.linalg.pinv(JTJ)
+    sd_theta = np.sqrt(np.maximum(np.diag(cov_theta), 0.0))
+    values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}
+    dvalue = [float(jax.grad(lambda t, i=i: coords.value(i, t))(jnp.asarray(theta[i]))) for i in range(k)]
+    stderr = {n: abs(dvalue[i]) * sd_theta[i] for i, n in enumerate(coords.free)}
+    ci95 = {}
+    for i, n in enumerate(coords.free):
+        lo, hi = (float(coords.value(i, jnp.asarray(theta[i] + s * 1.959963984540054 * sd_theta[i]))) for s in (-1.0, 1.0))
+        ci95[n] = (min(lo, hi), max(lo, hi))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov_theta / np.outer(sd_theta, sd_theta)
+    if np.linalg.matrix_rank(JTJ) < k:
+        message = (message + "; " if message else "") + "the Jacobian is rank-deficient: some parameters are not identifiable"
+    return FitResult(
+        values, stderr, ci95, corr, coords.free, float(np.sqrt(np.mean(r * r))), float(np.sqrt(sigma2)), iterations, r,
+        converged, message, cost, J,
+    )
 
 
 def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps):
     """Host-side Levenberg-Marquardt on jitted residual and forward-mode Jacobian functions
     (Marquardt's diagonal scaling). Converged when the step is below atol + rtol |theta|."""
     r = np.asarray(f(theta))
+    if not np.all(np.isfinite(r)):
+        return theta, r, np.asarray(jac(theta)), 0, False, "the residuals are not finite at the initial values"
     J = np.asarray(jac(theta))
     cost, lam = float(r @ r), 1e-3
     for it in range(1, max_steps + 1):
@@ -85,9 +207,163 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps):
             theta, r, cost, lam = trial, r_new, cost_new, max(lam / 3.0, 1e-12)
             J = np.asarray(jac(theta))
             if np.all(np.abs(step) <= atol + rtol * np.abs(theta)):
-                return theta, r, J, it
+                return theta, r, J, it, True, ""
         else:
+            if np.all(np.abs(step) <= atol + rtol * np.abs(theta)):
+                return theta, r, J, it, True, "no further decrease at the step tolerance"
             lam *= 4.0
             if lam > 1e12:
-                break
-    raise ParameterError(f"fit_least_squares did not converge in {max_steps} steps (cost {cost:.6g}, damping {lam:.3g})")
+                return theta, r, J, it, False, f"the damping grew past 1e12 without a decrease (cost {cost:.6g})"
+    return theta, r, J, max_steps, False, f"did not converge in {max_steps} steps (cost {cost:.6g}, damping {lam:.3g})"
+
+
+def _optimistix_lm(f, jac, theta0, *, rtol, atol, max_steps):
+    """optimistix's Levenberg-Marquardt. The residual's linearisation is handed over as the
+    materialised forward-mode Jacobian (a custom JVP), so optimistix transposes a matrix
+    product, not the implicit solves inside the simulation."""
+    import optimistix as optx
+
+    @jax.custom_jvp
+    def fn(theta):
+        return f(theta)
+
+    @fn.defjvp
+    def _fn_jvp(primals, tangents):
+        (theta,), (dtheta,) = primals, tangents
+        return f(theta), jac(theta) @ dtheta
+
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+    sol = optx.least_squares(lambda th, _: fn(th), solver, jnp.asarray(theta0), max_steps=max_steps, throw=False)
+    converged = bool(sol.result == optx.RESULTS.successful)
+    message = "" if converged else f"optimistix: {optx.RESULTS[sol.result]}" if hasattr(optx.RESULTS, "__getitem__") else "optimistix did not converge"
+    return np.asarray(sol.value), int(sol.stats["num_steps"]), converged, message
+
+
+def fit_multistart(residuals, initial: dict, free, *, starts=8, spread=3.0, bounds=None, seed=0, **kwargs) -> FitResult:
+    """``fit_least_squares`` from ``starts`` starting points and the best result (lowest cost
+    among the converged fits). The first start is ``initial``; the others are drawn uniformly in
+    the fitted coordinate: within the bounds where given, else within a factor ``spread`` of the
+    initial value (log-parameters) or +- ``spread`` (unbounded ones). The outcome of every start
+    is kept in ``FitResult.starts``."""
+    if int(starts) < 1:
+        raise ParameterError(f"starts = {starts} must be an integer >= 1")
+    if not float(spread) > 0:
+        raise ParameterError(f"spread = {spread} must be > 0")
+    coords = _Coordinates(initial, free, kwargs.get("tied"), bounds)
+    rng = np.random.default_rng(seed)
+    theta0 = coords.theta(initial)
+    points = [dict(initial)]
+    for _ in range(int(starts) - 1):
+        theta = []
+        for i, (kind, lo, hi) in enumerate(coords.kinds):
+            if kind == "log":
+                theta.append(theta0[i] + rng.uniform(-1.0, 1.0) * math.log(spread))
+            elif kind == "identity":
+                theta.append(theta0[i] + rng.uniform(-1.0, 1.0) * spread)
+            else:
+                s = rng.uniform(0.02, 0.98)
+                theta.append(math.log(s / (1.0 - s)))
+        point = dict(initial)
+        point.update({n: float(coords.value(i, jnp.asarray(theta[i]))) for i, n in enumerate(coords.free)})
+        points.append(point)
+    results, record = [], []
+    for point in points:
+        try:
+            res = fit_least_squares(residuals, point, free, bounds=bounds, throw=False, **kwargs)
+        except Exception as exc:  # a start the simulation cannot run (e.g. solver failure)
+            record.append(({n: point[n] for n in coords.free}, float("nan"), False, str(exc).splitlines()[0]))
+            continue
+        results.append(res)
+        record.append(({n: point[n] for n in coords.free}, res.cost, res.converged, res.message))
+    good = [r for r in results if r.converged and np.isfinite(r.cost)]
+    if not good:
+        raise ParameterError(f"fit_multistart: none of the {len(points)} starts converged: {record}")
+    best = min(good, key=lambda r: r.cost)
+    return dataclasses.replace(best, starts=tuple(record))
+
+
+@dataclasses.dataclass(frozen=True)
+class Profile:
+    """A loss profile: the minimum cost over the other free parameters at each fixed value."""
+
+    name: str
+    values: np.ndarray
+    cost: np.ndarray  # sum of squared residuals, re-minimised over the others
+    threshold: float  # cost_min + chi2(1, 0.95) sigma^2: the likelihood-ratio 95% level
+    ci95: tuple  # where the profile crosses the threshold (nan where it does not within the grid)
+
+
+def profile(residuals, result: FitResult, name: str, values, *, tied=None, bounds=None, **kwargs) -> Profile:
+    """Profile of the cost in parameter ``name`` (a free parameter of ``result``): at each of
+    ``values`` the parameter is fixed and the other free ones re-fitted (warm-started from the
+    neighbouring grid point). The likelihood-ratio interval uses the fit's noise estimate."""
+    if name not in result.free:
+        raise ParameterError(f"profile: {name!r} is not a free parameter of the fit {list(result.free)}")
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 1 or values.size < 3:
+        raise ParameterError("profile: values must be a 1-D grid of at least 3 points")
+    others = tuple(n for n in result.free if n != name)
+    other_bounds = {k: v for k, v in (bounds or {}).items() if k != name}
+    centre = int(np.argmin(np.abs(values - result.values[name])))
+    costs = np.full(values.size, np.nan)
+    for order in (range(centre, values.size), range(centre - 1, -1, -1)):
+        start = dict(result.values)
+        for j in order:
+            start[name] = float(values[j])
+            if others:
+                fit = fit_least_squares(residuals, start, others, tied=tied, bounds=other_bounds, throw=False, **kwargs)
+                costs[j] = fit.cost
+                start.update({n: fit.values[n] for n in others})
+            else:
+                r = np.asarray(residuals({k: jnp.asarray(v) for k, v in {**start, **_tied(tied, start)}.items()}))
+                costs[j] = float(r @ r)
+    threshold = result.cost + CHI2_1_95 * result.noise**2
+    return Profile(name, values, costs, threshold, _crossings(values, costs, threshold, result.values[name]))
+
+
+def _tied(tied, values):
+    return {k: rule(values) for k, rule in (tied or {}).items()}
+
+
+def _crossings(x, y, level, at):
+    """Crossings of y = level on either side of ``at``: in the bracketing interval, the root of
+    the parabola through it and its neighbour towards ``at`` (exact for a quadratic profile)."""
+    def crossing(indices):
+        for a, b in zip(indices[:-1], indices[1:]):
+            if (y[a] - level) * (y[b] - level) <= 0 and y[a] != y[b]:
+                linear = float(x[a] + (level - y[a]) * (x[b] - x[a]) / (y[b] - y[a]))
+                c = indices[indices.index(a) - 1] if indices.index(a) > 0 else None
+                if c is None or not np.isfinite(y[c]):
+                    return linear
+                coef = np.polyfit(x[[c, a, b]], y[[c, a, b]] - level, 2)
+                roots = [float(t.real) for t in np.roots(coef) if abs(t.imag) < 1e-12]
+                inside = [t for t in roots if min(x[a], x[b]) - 1e-12 <= t <= max(x[a], x[b]) + 1e-12]
+                return inside[0] if inside else linear
+        return float("nan")
+
+    i = int(np.argmin(np.abs(x - at)))
+    return crossing(list(range(i, -1, -1))), crossing(list(range(i, x.size)))
+
+
+def fit_gradient(loss, initial: dict, free, *, optimizer=None, steps=500, gtol=1e-8, tied=None, bounds=None):
+    """Minimise a scalar ``loss(values)`` with an optax gradient transformation (default Adam,
+    learning rate 0.05 in the fitted coordinates) using reverse-mode gradients through the
+    simulation. Returns (values, loss history); stops early when the gradient norm < ``gtol``."""
+    import optax
+
+    coords = _Coordinates(initial, free, tied, bounds)
+    optimizer = optax.adam(0.05) if optimizer is None else optimizer
+    value_and_grad = jax.jit(jax.value_and_grad(lambda th: loss(coords.unpack(th))))
+    theta = jnp.asarray(coords.theta(initial))
+    state = optimizer.init(theta)
+    history = []
+    for _ in range(int(steps)):
+        value, grad = value_and_grad(theta)
+        if not np.isfinite(float(value)):
+            raise ParameterError(f"fit_gradient: the loss is not finite ({float(value)}) at {coords.unpack(theta)}")
+        history.append(float(value))
+        if float(jnp.linalg.norm(grad)) < gtol:
+            break
+        updates, state = optimizer.update(grad, state, theta)
+        theta = optax.apply_updates(theta, updates)
+    return {k: float(v) for k, v in coords.unpack(theta).items()}, np.asarray(history)

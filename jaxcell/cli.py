@@ -211,6 +211,106 @@ def _cmd_indent(args) -> int:
     return 0
 
 
+def _assignments(text, option):
+    """``a=1,b=2`` -> {"a": 1.0, "b": 2.0}."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep:
+            raise ValueError(f"{option}: expected name=value pairs separated by commas, got {item!r}")
+    return out
+
+
+def _probe_from(args, meta):
+    import numpy as np
+
+    from .contact import Cone, FlatPunch, Sphere
+
+    kind = args.probe or str(meta.get("probe", "flat"))
+    radius = args.probe_radius if args.probe_radius is not None else float(meta.get("probe_radius_um", 1.0))
+    if kind == "flat":
+        corner = args.corner_radius if args.corner_radius is not None else float(meta.get("corner_radius_um", 0.15))
+        return FlatPunch(radius, corner, 0.0), {"probe": kind, "probe_radius_um": radius, "corner_radius_um": corner}
+    if kind == "sphere":
+        return Sphere(radius, radius), {"probe": kind, "probe_radius_um": radius}
+    if kind == "cone":
+        angle = args.half_angle if args.half_angle is not None else float(meta.get("half_angle_deg", 35.0))
+        return Cone(np.deg2rad(angle), 0.0), {"probe": kind, "half_angle_deg": angle}
+    raise ValueError(f"probe = {kind!r}; expected flat, sphere or cone")
+
+
+def _cmd_fit(args) -> int:
+    import numpy as np
+
+    from fitting import fit_least_squares, fit_multistart, load_afm, load_csv
+    from fitting.model import PARAMETERS, IndentationModel
+
+    if args.data.lower().endswith(".csv"):
+        curve, prep = load_csv(args.data), None
+    else:
+        prep = load_afm(args.data)
+        curve = prep.curve
+    if args.points and len(curve) > args.points:
+        curve = curve.downsampled(args.points)
+    known = PARAMETERS[args.model]
+    free = tuple(filter(None, (t.strip() for t in args.free.split(","))))
+    fixed = _assignments(args.fix or "", "--fix")
+    start = _assignments(args.start or "", "--start")
+    for name in (*free, *fixed, *start):
+        if name not in known:
+            raise ValueError(f"parameter {name!r} is not one of model {args.model}'s: {', '.join(known)}")
+    both = sorted(set(free) & set(fixed))
+    if both:
+        raise ValueError(f"parameter(s) {', '.join(both)} cannot be both --free and --fix")
+    if not free:
+        raise ValueError("--free names no parameter")
+    values = {**known, **fixed, **start}
+    if args.cell_radius is not None and "cell_radius" not in fixed and "cell_radius" not in start:
+        values["cell_radius"] = args.cell_radius
+    elif "cell_radius_um" in curve.meta and "cell_radius" not in fixed and "cell_radius" not in start:
+        values["cell_radius"] = float(curve.meta["cell_radius_um"])
+    for name, v in values.items():
+        if not (v >= 0 if name == "gamma" and name not in free else v > 0):
+            raise ValueError(f"{name} = {v} must be {'>= 0' if name == 'gamma' and name not in free else '> 0'}")
+    probe, probe_info = _probe_from(args, curve.meta)
+    model = IndentationModel(
+        args.model, probe, refinement=args.refinement, layer_thickness=args.layer_thickness, max_depth_step=args.max_depth_step
+    )
+    residuals = model.residuals(curve, values)
+    if args.starts > 1:
+        res = fit_multistart(residuals, values, free, starts=args.starts, method=args.method)
+    else:
+        res = fit_least_squares(residuals, values, free, method=args.method, throw=False)
+    out = {"data": os.path.basename(args.data), "model": args.model, **probe_info, "points": len(curve),
+           "geometry": "cell" if args.layer_thickness is None else f"layer {args.layer_thickness} um",
+           "refinement": args.refinement, **res.to_json()}
+    out["rmse_relative"] = res.rmse / float(np.max(np.abs(curve.force_pN)))
+    if prep is not None:
+        out["preprocessing"] = {"baseline_slope_pN_per_um": prep.baseline_slope_pN_per_um, "baseline_offset_pN": prep.baseline_offset_pN,
+                                "noise_pN": prep.noise_pN, "contact_height_um": prep.contact_height_um}
+    if args.out:
+        fitted = np.asarray(curve.force_pN) + res.residuals
+        lines = ["time_s,depth_um,force_pN,fitted_pN,residual_pN"] + [
+            f"{t:.8g},{d:.8g},{f:.8g},{g:.8g},{r:.8g}" for t, d, f, g, r in zip(curve.time_s, curve.depth_um, curve.force_pN, fitted, res.residuals)
+        ]
+        _write_atomic(args.out, "\n".join(lines) + "\n")
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"Fit of {out['data']} ({len(curve)} points): {args.model}, {probe_info['probe']} probe, refinement {args.refinement}")
+        for name in res.free:
+            lo, hi = res.ci95[name]
+            print(f"  {name:>12} = {res.values[name]:.6g}  (stderr {res.stderr[name]:.3g}; 95% [{lo:.6g}, {hi:.6g}])")
+        for name in sorted(set(res.values) - set(res.free)):
+            print(f"  {name:>12} = {res.values[name]:.6g}  (fixed)")
+        print(f"  rmse {res.rmse:.4g} pN ({100 * out['rmse_relative']:.2f}% of the peak force); converged: {res.converged} {res.message}")
+    return 0 if res.converged else 1
+
+
 def _add_material_arguments(parser) -> None:
     """The cell model options shared by the experiments (defaults: Dong's Maxwell cell)."""
     parser.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
@@ -267,6 +367,28 @@ def build_parser() -> argparse.ArgumentParser:
     ind.add_argument("--outputs", type=_positive_int("outputs"), default=30, help="output intervals (default 30)")
     _add_run_arguments(ind, refinement=3, json_help="print one JSON object (time_s, depth_um, force_pN, stiffness)", out_help="write the force curve as CSV (atomically)")
     ind.set_defaults(func=_cmd_indent)
+
+    fit = sub.add_parser("fit", help="fit a cell model to a measured force curve (CSV or an instrument file)")
+    fit.add_argument("data", help="CSV (time_s,depth_um,force_pN) or an instrument file read by afmformats (JPK, ...)")
+    fit.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
+    fit.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu)")
+    fit.add_argument("--fix", default="", help="fixed values, e.g. gamma=31,cell_radius=4")
+    fit.add_argument("--start", default="", help="initial values of free parameters, e.g. G=100,mu=20")
+    fit.add_argument("--cell-radius", type=_positive("cell radius"), default=None, help="um (default: the file's cell_radius_um, else 4)")
+    fit.add_argument("--probe", choices=("flat", "sphere", "cone"), default=None, help="default: the file's probe, else flat")
+    fit.add_argument("--probe-radius", type=_positive("probe radius"), default=None, help="flat or sphere radius, um (default: the file's, else 1)")
+    fit.add_argument("--corner-radius", type=_nonnegative("corner radius"), default=None, help="flat punch corner, um (default 0.15)")
+    fit.add_argument("--half-angle", type=_positive("half angle"), default=None, help="cone half-angle, degrees (default 35)")
+    fit.add_argument("--layer-thickness", type=_positive("layer thickness"), default=None,
+                     help="indent a layer of this thickness (um) bonded to a slide, e.g. a tissue section, instead of a cell")
+    fit.add_argument("--points", type=_positive_int("points"), default=40, help="resample the curve to this many points (default 40)")
+    fit.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.02, help="largest probe travel per time step, um (default 0.02)")
+    fit.add_argument("--starts", type=_positive_int("starts"), default=1, help="multi-start: number of starting points (default 1)")
+    fit.add_argument("--method", choices=("lm", "optimistix"), default="lm", help="Levenberg-Marquardt implementation (default lm)")
+    fit.add_argument("--refinement", type=_positive_int("refinement"), default=3, help="mesh refinement level (default 3)")
+    fit.add_argument("--json", action="store_true", help="print one JSON object (params, stderr, ci95, rmse_pN, converged, ...)")
+    fit.add_argument("--out", help="write data, fitted force and residual as CSV (atomically)")
+    fit.set_defaults(func=_cmd_fit)
     return parser
 
 

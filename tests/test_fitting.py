@@ -52,7 +52,8 @@ def test_csv_validation_names_the_problem(tmp_path, text, message):
 def test_real_jpk_files_load_and_preprocess():
     """The mitotic cell's curve: after removing the drifting baseline the force rises by about
     1.7 nN to the setpoint (../shared/data/README.md), within 10%; every file gives a curve
-    from first contact with non-negative depth."""
+    from first contact with non-negative indentation (height travelled less the cantilever
+    deflection F / k), up to the deflection noise."""
     res = load_afm(os.path.join(DATA, "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force"))
     print(f"mitotic: rise {res.curve.force_pN.max():.0f} pN, depth {res.curve.depth_um.max():.3f} um, "
           f"baseline tilt {res.baseline_slope_pN_per_um:.1f} pN/um, noise {res.noise_pN:.1f} pN")
@@ -60,8 +61,11 @@ def test_real_jpk_files_load_and_preprocess():
     assert res.curve.meta["speed_um_per_s"] == pytest.approx(2.0)
     for name in sorted(os.listdir(DATA)):
         if name.endswith(".jpk-force"):
-            c = load_afm(os.path.join(DATA, name)).curve
-            assert c.depth_um.min() >= 0.0 and c.depth_um.max() > 0.1
+            r = load_afm(os.path.join(DATA, name))
+            c = r.curve
+            # indentation = height travelled - deflection: non-negative up to the deflection noise
+            deflection_noise = r.noise_pN / c.meta["spring_constant_N_per_m"] * 1e-6
+            assert c.depth_um.min() >= -5.0 * deflection_noise and c.depth_um.max() > 0.1
 
 
 def test_synthetic_recovery_of_maxwell_constants_with_intervals():
@@ -109,3 +113,123 @@ def test_levenberg_marquardt_against_linear_least_squares_with_a_tied_parameter(
     assert res.stderr["a"] == pytest.approx(sigma / np.sqrt(u @ u), rel=1e-6)
     with pytest.raises(ParameterError, match="both free and tied"):
         fit_least_squares(lambda v: v["a"], {"a": 1.0}, ("a",), tied={"a": lambda v: v["a"]})
+
+
+def _line_data(seed=3, n=21):
+    x = np.linspace(0.0, 1.0, n)
+    y = 2.0 * x + 0.7 + 0.05 * np.random.default_rng(seed).standard_normal(n)
+    return x, y
+
+
+def test_profile_matches_the_closed_form_of_a_linear_model():
+    """y = a x + b: for fixed a the best b is mean(y - a x), so the profile cost is known in
+    closed form; the re-fitted profile must match it to 1e-8, and its likelihood-ratio 95%
+    interval must be the exact crossing of that quadratic (to 1e-6 of the half-width)."""
+    from fitting import profile
+
+    x, y = _line_data()
+    res_fn = lambda v: v["a"] * jnp.asarray(x) + v["b"] - jnp.asarray(y)  # noqa: E731
+    fit = fit_least_squares(res_fn, {"a": 1.0, "b": 1.0}, ("a", "b"))
+    grid = np.linspace(fit.values["a"] - 0.3, fit.values["a"] + 0.3, 13)
+    prof = profile(res_fn, fit, "a", grid)
+    exact = np.array([np.sum((y - a * x - np.mean(y - a * x)) ** 2) for a in grid])
+    np.testing.assert_allclose(prof.cost, exact, rtol=1e-8)
+    # exact crossing of the quadratic profile: cost_min + Sxx_c (a - a_hat)^2 = threshold
+    sxx = np.sum((x - x.mean()) ** 2)
+    half = np.sqrt((prof.threshold - fit.cost) / sxx)
+    print("profile interval", prof.ci95, "exact", (fit.values["a"] - half, fit.values["a"] + half), "Wald", fit.ci95["a"])
+    assert prof.ci95[0] == pytest.approx(fit.values["a"] - half, abs=1e-6 * half)
+    assert prof.ci95[1] == pytest.approx(fit.values["a"] + half, abs=1e-6 * half)
+    # the Wald half-width 1.96 sigma / sqrt(Sxx) is the same quadratic's crossing
+    assert fit.stderr["a"] == pytest.approx(fit.noise / np.sqrt(sxx), rel=1e-6)
+
+
+def test_bounds_multistart_and_optimistix():
+    """A model with two local minima (a frequency fit): a single start from a poor frequency
+    stalls in a local minimum, multi-start within bounds finds the global one; optimistix's
+    Levenberg-Marquardt agrees with the host loop to 1e-6; an unbounded (identity) parameter
+    may go negative."""
+    from fitting import fit_multistart
+
+    t = np.linspace(0.0, 1.0, 60)
+    y = np.sin(2 * np.pi * 3.0 * t) - 0.4 + 0.01 * np.random.default_rng(0).standard_normal(t.size)
+    res_fn = lambda v: jnp.sin(2 * jnp.pi * v["f"] * jnp.asarray(t)) + v["c"] - jnp.asarray(y)  # noqa: E731
+    bounds = {"f": (0.5, 6.0), "c": (None, None)}
+    single = fit_least_squares(res_fn, {"f": 1.2, "c": 0.0}, ("f", "c"), bounds=bounds, throw=False)
+    multi = fit_multistart(res_fn, {"f": 1.2, "c": 0.0}, ("f", "c"), bounds=bounds, starts=12, seed=1)
+    print("single start", single.values, single.cost, "multi-start", multi.values, multi.cost)
+    assert abs(single.values["f"] - 3.0) > 0.3  # the single start is trapped
+    assert multi.values["f"] == pytest.approx(3.0, abs=0.01)
+    assert multi.values["c"] == pytest.approx(-0.4, abs=0.01)
+    assert len(multi.starts) == 12
+    lo, hi = multi.ci95["f"]
+    assert 0.5 < lo < 3.0 < hi < 6.0
+    start = {"f": 2.8, "c": 0.0}
+    host = fit_least_squares(res_fn, start, ("f", "c"), bounds=bounds)
+    opt = fit_least_squares(res_fn, start, ("f", "c"), bounds=bounds, method="optimistix")
+    assert opt.converged
+    assert opt.values["f"] == pytest.approx(host.values["f"], rel=1e-6)
+    assert opt.values["c"] == pytest.approx(host.values["c"], rel=1e-6)
+    with pytest.raises(ParameterError, match="inside its bounds"):
+        fit_least_squares(res_fn, {"f": 7.0, "c": 0.0}, ("f", "c"), bounds=bounds)
+
+
+def test_joint_fit_of_two_curves_and_optax_against_closed_form():
+    """Two lines sharing a slope, y1 = a x + b1 and y2 = a x + b2, fitted jointly: the shared
+    slope is the pooled within-group least-squares slope (closed form, to 1e-7). An optax Adam
+    minimisation of the same sum of squares reaches the same point to 1e-4."""
+    from fitting import fit_gradient, joint_residuals
+
+    x1, y1 = _line_data(1)
+    x2 = np.linspace(0.0, 2.0, 15)
+    y2 = 2.0 * x2 + 3.0 + 0.05 * np.random.default_rng(2).standard_normal(x2.size)
+    r1 = lambda v: v["a"] * jnp.asarray(x1) + v["b1"] - jnp.asarray(y1)  # noqa: E731
+    r2 = lambda v: v["a"] * jnp.asarray(x2) + v["b2"] - jnp.asarray(y2)  # noqa: E731
+    joint = joint_residuals(r1, r2)
+    fit = fit_least_squares(joint, {"a": 1.0, "b1": 1.0, "b2": 1.0}, ("a", "b1", "b2"))
+    sxy = np.sum((x1 - x1.mean()) * (y1 - y1.mean())) + np.sum((x2 - x2.mean()) * (y2 - y2.mean()))
+    sxx = np.sum((x1 - x1.mean()) ** 2) + np.sum((x2 - x2.mean()) ** 2)
+    assert fit.values["a"] == pytest.approx(sxy / sxx, rel=1e-7)
+    assert fit.values["b2"] == pytest.approx(np.mean(y2 - sxy / sxx * x2), rel=1e-7)
+    values, history = fit_gradient(lambda v: jnp.sum(joint(v) ** 2), {"a": 1.0, "b1": 1.0, "b2": 1.0}, ("a", "b1", "b2"), steps=3000)
+    assert history[-1] < history[0]
+    for k in ("a", "b1", "b2"):
+        assert values[k] == pytest.approx(fit.values[k], rel=1e-4)
+    with pytest.raises(ParameterError, match="scale"):
+        joint_residuals(r1, r2, scales=[1.0, 0.0])
+
+
+def test_cli_fit_prints_one_json_object_and_rejects_bad_files(tmp_path, capsys):
+    """``jaxcell fit`` on a CSV simulated on the fit's own mesh (refinement 2) with 1% noise:
+    one JSON object with params, stderr, ci95, rmse_pN and converged; G within 3% and the
+    truth inside its 95% interval; the rmse equal to the noise level within 30%. A file
+    with a missing column exits 2 with one line naming it."""
+    import json
+
+    from fitting.model import IndentationModel
+    from jaxcell.cli import main
+
+    t = np.linspace(0.0, 2.0 / 5.1, 15)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    template = ForceCurve(t, depth, np.zeros_like(t))
+    truth = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
+    clean = np.asarray(IndentationModel(refinement=2).simulator(template, truth)(truth))
+    sigma = 0.01 * clean.max()
+    noisy = clean + sigma * np.random.default_rng(5).standard_normal(t.size)
+    path = tmp_path / "cycle.csv"
+    write_csv(ForceCurve(t, depth, noisy, {"probe": "flat", "probe_radius_um": 1.0, "cell_radius_um": 4.0}), path)
+    code = main(["fit", str(path), "--free", "G", "--fix", "mu=31,gamma=31", "--start", "G=150", "--refinement", "2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    print({k: out[k] for k in ("params", "ci95", "rmse_pN", "converged")})
+    assert code == 0 and out["converged"] is True
+    assert {"params", "stderr", "ci95", "rmse_pN", "converged"} <= set(out)
+    assert out["params"]["G"] == pytest.approx(185.0, rel=0.03)
+    assert out["ci95"]["G"][0] < 185.0 < out["ci95"]["G"][1]
+    assert out["params"]["mu"] == 31.0 and out["params"]["cell_radius"] == 4.0
+    assert out["rmse_pN"] == pytest.approx(sigma, rel=0.3)
+    bad = _write(tmp_path, "time_s,force_pN\n0,1\n1,2\n2,3\n")
+    assert main(["fit", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing column" in err[0] and "depth_um" in err[0]
+    assert main(["fit", str(path), "--free", "E"]) == 2
+    assert "'E' is not one of model maxwell's" in capsys.readouterr().err

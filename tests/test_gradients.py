@@ -52,3 +52,42 @@ def test_grad_of_a_cycle_loss_matches_central_differences():
     print("loss", float(value), "\ngrad (reverse)", np.asarray(grad), "\ngrad (forward)", np.asarray(fwd), "\ncentral FD    ", fd)
     assert np.all(np.abs(np.asarray(grad) - fd) <= 1e-5 * np.abs(fd))
     assert np.all(np.abs(np.asarray(fwd) - fd) <= 1e-5 * np.abs(fd))
+
+
+def test_grad_wrt_solid_modulus_probe_radius_and_speed():
+    """A standard solid (G1 parallel to a Maxwell branch) indented by a sphere: d(loss)/d(G1,
+    sphere radius, indentation speed) by checkpointed reverse mode against central differences,
+    relative 1e-5. The steps are fixed (dt_max 0.004 s, below the depth cap), so the step
+    sequence does not depend on the speed. Relative steps h = 1e-3 for G1; 1e-5 for the radius
+    and 1e-4 for the speed, which both move the contact geometry: the quotient must resolve
+    the 0.02 um penalty onset (at h = 1e-3 the speed quotient is off by 1%, converging to the
+    forward-mode derivative as h falls)."""
+    from jaxcell.contact import Sphere
+    from jaxcell.materials import standard_solid
+    from jaxcell.problems.indentation import with_probe
+    from jaxcell.problems.transient import LoadProgram
+
+    base = indentation_problem(standard_solid(13.75, 36.85, 6.5), tension=31.0, refinement=2, probe=Sphere(2.0, 0.0), contact_smoothing=0.02)
+    times = np.linspace(0.0, 0.36, 9)
+    target = jnp.linspace(0.0, 100.0, times.size)
+    ctrl = StepController(adaptive=False, dt_max=0.004)
+
+    def loss(p, adjoint="reverse"):
+        G1, a, v = p
+        setup = with_probe(base, Sphere(a, 0.0))
+        setup = eqx.tree_at(lambda s: s.problem.material, setup, standard_solid(G1, 36.85, 6.5))
+        program = LoadProgram(jnp.stack([0.0, 1.0 / v, 2.0 / v]), jnp.array([0.0, 1.0, 0.0]))
+        res = indent(setup, program, times, controller=ctrl, dt0=0.004, adjoint=adjoint, checkpoints=16, max_steps=400, max_depth_step=1.0)
+        return jnp.mean((res.force_pN - target) ** 2)
+
+    p0 = jnp.array([13.75, 2.0, 5.1])
+    value, grad = jax.value_and_grad(loss)(p0)
+    f = jax.jit(lambda p: loss(p, adjoint="forward"))
+    fd = []
+    for i in range(3):
+        h = (1e-3, 1e-5, 1e-4)[i] * float(p0[i])
+        e = jnp.zeros(3).at[i].set(h)
+        fd.append((float(f(p0 + e)) - float(f(p0 - e))) / (2.0 * h))
+    fd = np.asarray(fd)
+    print("loss", float(value), "\ngrad (reverse)", np.asarray(grad), "\ncentral FD    ", fd, "\nrel", np.abs(np.asarray(grad) - fd) / np.abs(fd))
+    assert np.all(np.abs(np.asarray(grad) - fd) <= 1e-5 * np.abs(fd))

@@ -26,12 +26,15 @@ from .transient import LoadProgram, StepController, solve_transient
 
 
 class Indentation(eqx.Module):
-    """An indentation set-up: the problem (obstacles: substrate, probe) and the probe program."""
+    """An indentation set-up: the problem (its obstacles: the substrate, if any, then the probe)
+    and the probe. ``held_rows``: rows, among the Dirichlet dofs, of the held z dofs whose
+    reactions go to the substrate (the cell's bottom pole; a bonded layer's whole base)."""
 
     problem: StaticProblem
     probe: AbstractObstacle
-    cell_radius: float = eqx.field(static=True)
-    held_row: int = eqx.field(static=True)  # row of the bottom pole's z dof among the Dirichlet dofs
+    cell_radius: float = eqx.field(static=True)  # um; the layer's thickness for a layer
+    held_rows: tuple = eqx.field(static=True)
+    probe_index: int = eqx.field(static=True, default=1)
 
 
 def flat_punch(radius: float = 1.0, corner_radius: float = 0.15) -> FlatPunch:
@@ -43,7 +46,7 @@ def flat_punch(radius: float = 1.0, corner_radius: float = 0.15) -> FlatPunch:
 def _touching(probe: AbstractObstacle, top_z: float) -> AbstractObstacle:
     """The probe translated so that its lowest point touches z = top_z on the axis."""
     # On the axis below its tip, each probe's signed distance is the vertical distance to the tip.
-    tip = float(probe.signed_distance(jnp.array([0.0, 0.0])))
+    tip = probe.signed_distance(jnp.array([0.0, 0.0]))
     return probe.translated(top_z - tip)
 
 
@@ -97,7 +100,49 @@ def indentation_problem(
         contact_smoothing=contact_smoothing,
     )
     held_row = int(np.searchsorted(np.asarray(problem.dirichlet_dofs), 2 * bottom + 1))
-    return Indentation(problem, placed, float(cell_radius), held_row)
+    return Indentation(problem, placed, float(cell_radius), (held_row,))
+
+
+def layer_indentation_problem(
+    material: AbstractMaterial,
+    *,
+    thickness: float,
+    probe: AbstractObstacle,
+    width: float | None = None,
+    fine_size: float | None = None,
+    fine_extent: float | None = None,
+    ratio: float = 1.3,
+    contact_points: int = 8,
+    contact_smoothing: float = 0.0,
+    tension: float = 0.0,
+) -> Indentation:
+    """A layer of ``thickness`` (um; e.g. a tissue section) bonded to a rigid slide, its free top
+    surface at z = 0 indented on the axis by ``probe``. The block is ``width`` wide (default
+    3 x thickness), with elements of ``fine_size`` (default fine_extent / 8) under the probe
+    out to ``fine_extent`` (um, default: the thickness / 4) and growing by ``ratio`` beyond.
+    The base is held in r and z; the force on the slide is the sum of its z reactions."""
+    from ..mesh import graded_edges, tensor_grid
+
+    check_positive("thickness", thickness, unit="um")
+    width = 3.0 * thickness if width is None else width
+    check_positive("width", width, unit="um")
+    fine_extent = 0.25 * thickness if fine_extent is None else fine_extent
+    check_positive("fine_extent", fine_extent, unit="um")
+    fine_size = fine_extent / 8.0 if fine_size is None else fine_size
+    check_positive("fine_size", fine_size, unit="um")
+    mesh = tensor_grid(
+        graded_edges(width, fine_size, fine_extent, ratio), -graded_edges(thickness, fine_size, 0.5 * fine_extent, ratio)[::-1],
+        max_aspect_ratio=1e3,
+    )
+    base = [int(n) for n in mesh.nodes_tagged("bottom")]
+    placed = _touching(probe, 0.0)
+    problem = StaticProblem.build(
+        mesh, material, tension=tension, fixed=[(n, c, 0.0) for n in base for c in (0, 1)], surface_tags=("top",),
+        obstacles=(placed,), travel=(-1.0,), contact_points=contact_points, contact_smoothing=contact_smoothing,
+    )
+    dofs = np.asarray(problem.dirichlet_dofs)
+    rows = tuple(int(np.searchsorted(dofs, 2 * n + 1)) for n in base)
+    return Indentation(problem, placed, float(thickness), rows, probe_index=0)
 
 
 def with_cell_radius(setup: Indentation, radius) -> Indentation:
@@ -111,6 +156,16 @@ def with_cell_radius(setup: Indentation, radius) -> Indentation:
     obstacles = (eqx.tree_at(lambda o: o.height, substrate, substrate.height - moved), eqx.tree_at(lambda o: o.dz, probe, probe.dz + moved))
     problem = eqx.tree_at(lambda p: (p.reference_nodes, p.obstacles), problem, (problem.reference_nodes * scale, obstacles))
     return eqx.tree_at(lambda s: (s.problem, s.probe), setup, (problem, obstacles[1]))
+
+
+def with_probe(setup: Indentation, probe: AbstractObstacle) -> Indentation:
+    """The same set-up with another ``probe`` (its parameters may be traced, e.g. to
+    differentiate with respect to a sphere's radius), placed touching the cell's top pole.
+    Contact quadrature is kept."""
+    top = jnp.max(setup.problem.reference_nodes[:, 1])
+    placed = _touching(probe, top)
+    obstacles = tuple(placed if i == setup.probe_index else o for i, o in enumerate(setup.problem.obstacles))
+    return eqx.tree_at(lambda s: (s.problem.obstacles, s.probe), setup, (obstacles, placed))
 
 
 def triangle_program(depth: float = 1.5, speed: float = 5.1) -> LoadProgram:
@@ -177,13 +232,14 @@ def indent(
         checkpoints=checkpoints, throw=throw,
     )
     depth = jax.vmap(program)(ts)
-    forces = jax.vmap(problem.contact_forces)(sol.x, depth)  # (n, 2): substrate, probe
+    forces = jax.vmap(problem.contact_forces)(sol.x, depth)  # (n, n_obstacles): [substrate,] probe
     V0 = problem.volume(problem.zeros())
     V = jax.vmap(problem.volume)(sol.x)
-    # The held bottom pole's reaction is part of the substrate's force (pN, downwards).
-    held = sol.reactions[:, setup.held_row]
+    # The held dofs' reactions are part of the substrate's force (pN, downwards).
+    held = jnp.sum(sol.reactions[:, jnp.asarray(setup.held_rows)], axis=1)
+    substrate = held - forces[:, 0] if setup.probe_index == 1 else held
     return IndentationResult(
-        ts, depth, forces[:, 1], held - forces[:, 0], V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps
+        ts, depth, forces[:, setup.probe_index], substrate, V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps
     )
 
 

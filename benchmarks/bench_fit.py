@@ -1,0 +1,113 @@
+"""Cost of gradients and of a fit (the calibration issue's performance goals).
+
+    python benchmarks/bench_fit.py            # rewrites its section of RESULTS.md
+    python benchmarks/bench_fit.py --quick    # fewer repeats, prints only
+
+1. Value and Jacobian (forward mode, 2 parameters: G, mu) of the force curve of one indentation
+   cycle against the forward run alone, and value and gradient (reverse mode, checkpointed) of
+   a sum-of-squares loss; goal: at most 1.5 x the forward run.
+2. Wall time of a two-parameter Levenberg-Marquardt fit of one cycle (1% noise, from
+   (0.8 G, 1.3 mu)), including compilation; goal: at most 60 s on 2 CPU cores.
+
+Cycle: thesis flat punch, 1 um at 5.1 um/s and back, Maxwell (185 Pa, 31 Pa s), gamma 31,
+25 outputs, probe steps of 0.04 um (exponential update), refinements 2 and 3.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import _common  # noqa: E402
+
+
+def run(refinements, repeats):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from fitting import ForceCurve, fit_least_squares
+    from fitting.model import IndentationModel
+
+    t = np.linspace(0.0, 2.0 / 5.1, 25)
+    curve = ForceCurve(t, 1.0 - np.abs(5.1 * t - 1.0), np.zeros_like(t))
+    truth = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
+    rows_grad, rows_fit = [], []
+    for ref in refinements:
+        model = IndentationModel(refinement=ref, max_depth_step=0.04)
+        simulate = model.simulator(curve, truth)
+        target = jnp.asarray(simulate(truth)) * 1.01
+
+        def forces(p):
+            return simulate({"G": p[0], "mu": p[1]})
+
+        def loss(p):
+            return jnp.sum((forces(p) - target) ** 2)
+
+        p0 = jnp.array([185.0, 31.0])
+        fwd = jax.jit(forces)
+        jac = jax.jit(lambda p: (forces(p), jax.jacfwd(forces)(p)))
+        vjp = jax.jit(jax.value_and_grad(loss))
+        timings = _common.time_interleaved({"forward": lambda: fwd(p0), "jacfwd": lambda: jac(p0), "grad": lambda: vjp(p0)},
+                                           repeats=repeats, warmup=1)
+        f, j = timings["forward"].median, timings["jacfwd"].median
+        g = timings["grad"].median
+        rows_grad.append([ref, _common.fmt_timing_ms(timings["forward"]), _common.fmt_timing_ms(timings["jacfwd"]), f"{j / f:.2f}",
+                          "met" if j / f <= 1.5 else "not met", _common.fmt_timing_ms(timings["grad"]), f"{g / f:.2f}"])
+        clean = np.asarray(simulate(truth))
+        noisy = clean + 0.01 * clean.max() * np.random.default_rng(0).standard_normal(clean.size)
+        data = ForceCurve(t, curve.depth_um, noisy)
+        start = {"G": 148.0, "mu": 40.3, "gamma": 31.0}
+        t0 = time.perf_counter()
+        res = fit_least_squares(IndentationModel(refinement=ref, max_depth_step=0.04).residuals(data, start), start, ("G", "mu"))
+        wall = time.perf_counter() - t0
+        rows_fit.append([ref, f"{wall:.1f}", res.iterations, f"{res.values['G']:.2f}", f"{res.values['mu']:.3f}",
+                         "met" if wall <= 60.0 else "not met"])
+        print(rows_grad[-1], rows_fit[-1], flush=True)
+    return rows_grad, rows_fit
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="refinement 2 only, 3 repeats; print, do not write RESULTS.md")
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args(argv)
+    from jaxcell._config import enable_compilation_cache
+
+    enable_compilation_cache()
+    refinements, repeats = ((2,), 3) if args.quick else ((2, 3), args.repeats)
+    rows_grad, rows_fit = run(refinements, repeats)
+    info = _common.machine_info()
+    body = [
+        "## Gradients and fits (`benchmarks/bench_fit.py`)",
+        "",
+        _common.machine_markdown(info),
+        f"- {repeats} timed repeats after 1 warm-up, interleaved; times in ms as median (min-max)",
+        "- One indentation cycle: thesis flat punch, 1 um at 5.1 um/s and back, Maxwell (185 Pa, 31 Pa s), gamma 31, "
+        "25 outputs, probe steps 0.04 um (exponential update)",
+        "",
+        "### Value and derivatives vs the forward run",
+        "",
+        _common.markdown_table(
+            ["refinement", "forward", "value + Jacobian (jacfwd, G and mu)", "ratio", "goal <= 1.5", "value + gradient (reverse, checkpointed)", "ratio"],
+            rows_grad,
+        ),
+        "",
+        "Forward mode carries the two tangents through each step's implicit solve (the implicit function theorem at the "
+        "converged state), so the Jacobian costs two extra linear solves per step, not extra Newton iterations.",
+        "",
+        "### Two-parameter fit of one cycle (Levenberg-Marquardt, wall time including compilation)",
+        "",
+        _common.markdown_table(["refinement", "wall (s)", "LM iterations", "G (Pa)", "mu (Pa s)", "goal <= 60 s"], rows_fit),
+        "",
+    ]
+    text = "\n".join(body)
+    print(text)
+    if not args.quick:
+        _common.update_results("bench_fit", text)
+
+
+if __name__ == "__main__":
+    main()

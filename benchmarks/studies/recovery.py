@@ -1,0 +1,146 @@
+"""Synthetic recovery of Maxwell constants from finer-mesh data (the calibration acceptance).
+
+    python benchmarks/studies/recovery.py seeds [N]      # 20 noise seeds at (185 Pa, 31 Pa s)
+    python benchmarks/studies/recovery.py table-iv       # Table IV's three activation levels
+
+The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
+0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
+gamma 31, 25 points), with Gaussian noise of 1% of the peak force. Each fit is Levenberg-
+Marquardt from (0.8 G, 1.3 mu) for the first seed, then warm-started from the previous seed's
+result. Results are appended to ``benchmarks/studies/results/<study>.json`` (atomically) after
+every fit, so an interrupted run resumes where it stopped.
+"""
+
+import json
+import os
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from fitting import ForceCurve, fit_least_squares
+from fitting.model import IndentationModel
+from jaxcell._config import enable_compilation_cache
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DEPTH, SPEED, POINTS, NOISE = 1.0, 5.1, 25, 0.01
+RTOL = 1e-5  # LM step tolerance in log-parameters: far below the 95% intervals (~1e-2)
+DATA_MODEL = IndentationModel("maxwell", refinement=4, max_depth_step=0.02)
+FIT_MODEL = IndentationModel("maxwell", refinement=3, max_depth_step=0.04)
+
+
+def _cycle() -> ForceCurve:
+    t = np.linspace(0.0, 2.0 * DEPTH / SPEED, POINTS)
+    depth = DEPTH - np.abs(SPEED * t - DEPTH)
+    return ForceCurve(t, depth, np.zeros_like(t), {"probe": "flat", "speed_um_per_s": SPEED})
+
+
+def _save(path, records):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".tmp-")
+    with os.fdopen(fd, "w") as f:
+        json.dump(records, f, indent=1)
+    os.replace(tmp, path)
+
+
+def _load(path):
+    if os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)
+    return []
+
+
+def truth_curve(G, mu, gamma=31.0):
+    curve = _cycle()
+    values = {"G": G, "mu": mu, "gamma": gamma}
+    return np.asarray(DATA_MODEL.simulator(curve, values)(values))
+
+
+def _record(res, truth, seed, fit, wall):
+    rec = {"seed": seed, "fit": fit, "truth": truth, "values": res.values, "ci95": {k: list(v) for k, v in res.ci95.items()},
+           "corr_G_mu": float(res.correlation[0, 1]) if len(res.free) == 2 else None, "rmse_pN": res.rmse,
+           "iterations": res.iterations, "wall_s": wall}
+    rec["within_3pct"] = all(abs(res.values[k] / truth[k] - 1.0) <= 0.03 for k in truth)
+    rec["truth_in_ci95"] = all(lo <= truth[k] <= hi for k, (lo, hi) in res.ci95.items())
+    return rec
+
+
+def seeds(n=20, G=185.0, mu=31.0):
+    path = os.path.join(HERE, "results", "recovery_seeds.json")
+    records = _load(path)
+    done = {r["seed"] for r in records}
+    truth = truth_curve(G, mu)
+    curve = _cycle()
+    start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
+    if records:
+        start.update({k: records[-1]["values"][k] for k in ("G", "mu")})
+    residual_of = None
+    for seed in range(n):
+        if seed in done:
+            continue
+        noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
+        data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+        residual_of = residual_of or FIT_MODEL.residuals
+        t0 = time.perf_counter()
+        res = fit_least_squares(residual_of(data, start), start, ("G", "mu"), rtol=RTOL, atol=RTOL)
+        rec = _record(res, {"G": G, "mu": mu}, seed, "cycle, G and mu free", time.perf_counter() - t0)
+        records.append(rec)
+        _save(path, records)
+        print(json.dumps(rec), flush=True)
+        start.update({k: res.values[k] for k in ("G", "mu")})
+    ok = sum(r["within_3pct"] and r["truth_in_ci95"] for r in records)
+    print(json.dumps({"seeds": len(records), "within_3pct_and_truth_in_ci95": ok}), flush=True)
+    # The discretisation bias: the same fit to the noise-free finer-mesh curve.
+    bias_path = os.path.join(HERE, "results", "recovery_bias.json")
+    if not os.path.exists(bias_path):
+        data = ForceCurve(curve.time_s, curve.depth_um, truth, dict(curve.meta))
+        res = fit_least_squares(FIT_MODEL.residuals(data, start), start, ("G", "mu"), rtol=RTOL, atol=RTOL)
+        rec = {"fit": "noise-free finer-mesh data", "values": res.values, "rmse_pN": res.rmse,
+               "bias": {k: res.values[k] / v - 1.0 for k, v in (("G", G), ("mu", mu))}}
+        _save(bias_path, rec)
+        print(json.dumps(rec), flush=True)
+
+
+def table_iv(cases=((185.0, 31.0), (625.0, 104.0), (1350.0, 225.0)), seed=1):
+    path = os.path.join(HERE, "results", "recovery_table_iv.json")
+    records = _load(path)
+    done = {(r["truth"]["G"], r["fit"]) for r in records}
+    curve = _cycle()
+    down = slice(0, POINTS // 2 + 1)
+    for G, mu in cases:
+        truth = truth_curve(G, mu)
+        noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
+        data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+        start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
+        r = FIT_MODEL.residuals(data, start)
+        tau = mu / G
+        fits = {
+            "cycle, G and mu free": lambda: fit_least_squares(r, start, ("G", "mu"), rtol=RTOL, atol=RTOL),
+            "downstroke, G and mu free": lambda: fit_least_squares(lambda v: r(v)[down], start, ("G", "mu"), rtol=RTOL, atol=RTOL),
+            "downstroke, tau fixed": lambda: fit_least_squares(
+                lambda v: r(v)[down], start, ("G",), tied={"mu": lambda v: tau * v["G"]}, rtol=RTOL, atol=RTOL
+            ),
+        }
+        for name, run in fits.items():
+            if (G, name) in done:
+                continue
+            t0 = time.perf_counter()
+            res = run()
+            truth_free = {"G": G, "mu": mu} if len(res.free) == 2 else {"G": G}
+            rec = _record(res, truth_free, seed, name, time.perf_counter() - t0)
+            rec["truth"] = {"G": G, "mu": mu}
+            records.append(rec)
+            _save(path, records)
+            print(json.dumps(rec), flush=True)
+
+
+if __name__ == "__main__":
+    enable_compilation_cache()
+    what = sys.argv[1] if len(sys.argv) > 1 else "seeds"
+    if what == "seeds":
+        seeds(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
+    elif what == "table-iv":
+        table_iv()
+    else:
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds or table-iv")

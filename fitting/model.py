@@ -1,0 +1,107 @@
+"""The simulation side of a fit: which jaxcell model a force curve is compared with, and the
+residual function (simulated minus measured force, pN) over its points.
+
+The probe follows the measured depth: the program is the piecewise-linear interpolant of the
+curve's (time, depth) points, and the force is reported at the curve's times.
+"""
+
+import dataclasses
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from jaxcell import ParameterError
+from jaxcell.contact import AbstractObstacle
+from jaxcell.materials import maxwell, newtonian, standard_solid
+from jaxcell.problems.indentation import flat_punch, indent, indentation_problem, layer_indentation_problem, with_cell_radius
+from jaxcell.problems.transient import LoadProgram, StepController
+
+from .data import ForceCurve
+
+#: The parameters of each cell model (Pa, Pa s, pN/um, um) and their defaults.
+PARAMETERS = {
+    "maxwell": {"G": 185.0, "mu": 31.0, "gamma": 31.0, "cell_radius": 4.0},
+    "standard-solid": {"G1": 13.75, "G2": 36.85, "mu": 6.5, "gamma": 31.0, "cell_radius": 4.0},
+    "newtonian": {"mu": 35.0, "gamma": 105.0, "cell_radius": 4.0},
+}
+
+
+def material(model: str, values: dict, *, scheme: str = "exponential", finite_strain: bool = True):
+    """The jaxcell material of ``model`` at parameter ``values`` (may be traced)."""
+    if model == "maxwell":
+        return maxwell(values["G"], values["mu"], scheme=scheme, finite_strain=finite_strain)
+    if model == "standard-solid":
+        return standard_solid(values["G1"], values["G2"], values["mu"], scheme=scheme, finite_strain=finite_strain)
+    if model == "newtonian":
+        return newtonian(values["mu"], scheme=scheme, finite_strain=finite_strain)
+    raise ParameterError(f"model = {model!r}; expected one of {sorted(PARAMETERS)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class IndentationModel:
+    """A cell on a substrate indented by ``probe`` (default: the thesis flat punch), on a mesh
+    of ``refinement``, with the probe moving at most ``max_depth_step`` (um) per time step.
+    With ``layer_thickness`` (um) the body is instead a layer bonded to a slide (a tissue
+    section; ``cell_radius`` unused, ``fine_size`` the element size under the probe)."""
+
+    model: str = "maxwell"
+    probe: AbstractObstacle | None = None
+    refinement: int = 3
+    max_depth_step: float = 0.02
+    scheme: str = "exponential"
+    finite_strain: bool = True
+    contact_smoothing: float = 0.005
+    layer_thickness: float | None = None
+    fine_size: float | None = None
+
+    def __post_init__(self):
+        if self.model not in PARAMETERS:
+            raise ParameterError(f"model = {self.model!r}; expected one of {sorted(PARAMETERS)}")
+
+    def defaults(self) -> dict:
+        return dict(PARAMETERS[self.model])
+
+    def simulator(self, curve: ForceCurve, values: dict):
+        """``simulate(values) -> force (pN)`` at the curve's times, for parameters near
+        ``values`` (which fix the mesh's reference cell radius)."""
+        unknown = sorted(set(values) - set(PARAMETERS[self.model]))
+        if unknown:
+            raise ParameterError(f"unknown parameter(s) {unknown} for model {self.model}; it has {sorted(PARAMETERS[self.model])}")
+        values = {**self.defaults(), **values}
+        probe = flat_punch() if self.probe is None else self.probe
+        mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain)
+        layer = self.layer_thickness is not None
+        if layer:
+            depth = float(np.max(curve.depth_um))
+            contact = float(np.sqrt(2.0 * float(getattr(probe, "radius", depth)) * depth)) + depth
+            base = layer_indentation_problem(
+                mat, thickness=self.layer_thickness, probe=probe, fine_extent=1.5 * contact, fine_size=self.fine_size,
+                contact_smoothing=self.contact_smoothing, tension=values["gamma"],
+            )
+        else:
+            base = indentation_problem(
+                mat, tension=values["gamma"], cell_radius=float(values["cell_radius"]), probe=probe,
+                refinement=self.refinement, contact_smoothing=self.contact_smoothing,
+            )
+        times = jnp.asarray(curve.time_s - curve.time_s[0])
+        program = LoadProgram(np.asarray(times), np.maximum(curve.depth_um, 0.0))
+        controller = StepController(adaptive=False)
+        model, scheme, fs, step = self.model, self.scheme, self.finite_strain, self.max_depth_step
+        n_steps = int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 16
+
+        def simulate(v):
+            v = {**values, **v}
+            setup = base if layer else with_cell_radius(base, v["cell_radius"])
+            problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs), v["gamma"]))
+            setup = eqx.tree_at(lambda s: s.problem, setup, problem)
+            res = indent(setup, program, times, controller=controller, dt0=1.0, adjoint="forward", max_steps=n_steps, max_depth_step=step)
+            return res.force_pN
+
+        return simulate
+
+    def residuals(self, curve: ForceCurve, values: dict):
+        """``residuals(values) -> simulated - measured force`` (pN) at the curve's points."""
+        simulate = self.simulator(curve, values)
+        measured = jnp.asarray(curve.force_pN)
+        return lambda v: simulate(v) - measured
