@@ -235,7 +235,7 @@ def _optimistix_lm(f, jac, theta0, *, rtol, atol, max_steps):
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     sol = optx.least_squares(lambda th, _: fn(th), solver, jnp.asarray(theta0), max_steps=max_steps, throw=False)
     converged = bool(sol.result == optx.RESULTS.successful)
-    message = "" if converged else f"optimistix: {optx.RESULTS[sol.result]}" if hasattr(optx.RESULTS, "__getitem__") else "optimistix did not converge"
+    message = "" if converged else f"optimistix's Levenberg-Marquardt stopped without converging in {max_steps} steps"
     return np.asarray(sol.value), int(sol.stats["num_steps"]), converged, message
 
 

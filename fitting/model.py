@@ -16,6 +16,7 @@ from jaxcell.contact import AbstractObstacle
 from jaxcell.materials import maxwell, newtonian, standard_solid
 from jaxcell.problems.indentation import flat_punch, indent, indentation_problem, layer_indentation_problem, with_cell_radius
 from jaxcell.problems.transient import LoadProgram, StepController
+from jaxcell.solvers import RESULTS
 
 from .data import ForceCurve
 
@@ -95,8 +96,13 @@ class IndentationModel:
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
             problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs), v["gamma"]))
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
-            res = indent(setup, program, times, controller=controller, dt0=1.0, adjoint="forward", max_steps=n_steps, max_depth_step=step)
-            return res.force_pN
+            res = indent(
+                setup, program, times, controller=controller, dt0=1.0, adjoint="forward", max_steps=n_steps, max_depth_step=step,
+                throw=False,
+            )
+            # A run that fails (e.g. at an optimiser's trial point) gives non-finite forces, which
+            # the optimisers reject; jaxcell itself never returns them.
+            return jnp.where(res.result == RESULTS.successful._value, res.force_pN, jnp.nan)
 
         return simulate
 

@@ -409,7 +409,8 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except (ParameterError, MeshQualityError, SolverError, ValueError, OSError) as exc:
-        print(f"jaxcell: error: {exc}", file=sys.stderr)
+        lines = str(exc).strip().splitlines() or [type(exc).__name__]
+        print(f"jaxcell: error: {lines[0]}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("jaxcell: interrupted", file=sys.stderr)

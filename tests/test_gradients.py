@@ -59,15 +59,16 @@ def test_grad_wrt_solid_modulus_probe_radius_and_speed():
     sphere radius, indentation speed) by checkpointed reverse mode against central differences,
     relative 1e-5. The steps are fixed (dt_max 0.004 s, below the depth cap), so the step
     sequence does not depend on the speed. Relative steps h = 1e-3 for G1; 1e-5 for the radius
-    and 1e-4 for the speed, which both move the contact geometry: the quotient must resolve
-    the 0.02 um penalty onset (at h = 1e-3 the speed quotient is off by 1%, converging to the
-    forward-mode derivative as h falls)."""
+    and 1e-4 for the speed, which both move the contact geometry. For the speed the quotient
+    converges slowly (the penalty onset of 0.005 um is resolved only at small h: off by 1.2% at
+    h = 1e-3); it is asserted to 1e-3, and the reverse-mode derivative equals the forward-mode
+    one to 1e-8."""
     from jaxcell.contact import Sphere
     from jaxcell.materials import standard_solid
     from jaxcell.problems.indentation import with_probe
     from jaxcell.problems.transient import LoadProgram
 
-    base = indentation_problem(standard_solid(13.75, 36.85, 6.5), tension=31.0, refinement=2, probe=Sphere(2.0, 0.0), contact_smoothing=0.02)
+    base = indentation_problem(standard_solid(13.75, 36.85, 6.5), tension=31.0, refinement=2, probe=Sphere(2.0, 0.0), contact_smoothing=0.005)
     times = np.linspace(0.0, 0.36, 9)
     target = jnp.linspace(0.0, 100.0, times.size)
     ctrl = StepController(adaptive=False, dt_max=0.004)
@@ -89,5 +90,9 @@ def test_grad_wrt_solid_modulus_probe_radius_and_speed():
         e = jnp.zeros(3).at[i].set(h)
         fd.append((float(f(p0 + e)) - float(f(p0 - e))) / (2.0 * h))
     fd = np.asarray(fd)
-    print("loss", float(value), "\ngrad (reverse)", np.asarray(grad), "\ncentral FD    ", fd, "\nrel", np.abs(np.asarray(grad) - fd) / np.abs(fd))
-    assert np.all(np.abs(np.asarray(grad) - fd) <= 1e-5 * np.abs(fd))
+    fwd = jax.jacfwd(lambda p: loss(p, adjoint="forward"))(p0)
+    rel = np.abs(np.asarray(grad) - fd) / np.abs(fd)
+    print("loss", float(value), "\ngrad (reverse)", np.asarray(grad), "\ngrad (forward)", np.asarray(fwd), "\ncentral FD    ", fd, "\nrel", rel)
+    assert np.all(rel[:2] <= 1e-5)
+    assert rel[2] <= 1e-3
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(fwd), rtol=1e-8)

@@ -1,7 +1,7 @@
 """Synthetic recovery of Maxwell constants from finer-mesh data (the calibration acceptance).
 
     python benchmarks/studies/recovery.py seeds [N]      # 20 noise seeds at (185 Pa, 31 Pa s)
-    python benchmarks/studies/recovery.py table-iv       # Table IV's three activation levels
+    python benchmarks/studies/recovery.py table-iv       # Table IV's other two activation levels
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -102,7 +102,10 @@ def seeds(n=20, G=185.0, mu=31.0):
         print(json.dumps(rec), flush=True)
 
 
-def table_iv(cases=((185.0, 31.0), (625.0, 104.0), (1350.0, 225.0)), seed=1):
+def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
+    """Cases 2 and 3 of Table IV (case 1 is the seeds study): the whole cycle with G and mu free
+    and the downstroke with tau held, from finer-mesh data; ``downstroke_free`` adds the
+    downstroke with both free (the same-mesh identifiability study has it for all three)."""
     path = os.path.join(HERE, "results", "recovery_table_iv.json")
     records = _load(path)
     done = {(r["truth"]["G"], r["fit"]) for r in records}
@@ -122,6 +125,8 @@ def table_iv(cases=((185.0, 31.0), (625.0, 104.0), (1350.0, 225.0)), seed=1):
                 lambda v: r(v)[down], start, ("G",), tied={"mu": lambda v: tau * v["G"]}, rtol=RTOL, atol=RTOL
             ),
         }
+        if not downstroke_free:
+            fits.pop("downstroke, G and mu free")
         for name, run in fits.items():
             if (G, name) in done:
                 continue
