@@ -349,3 +349,16 @@ def test_rectangle_bad_inputs(kwargs, name):
     args = dict(width=1.0, height=1.0, nr=2, nz=2) | kwargs
     with pytest.raises(ParameterError, match=name):
         rectangle(**args)
+
+
+def test_longest_edge_of_tagged_boundary():
+    """A uniform 3 x 2 rectangle mesh of 6 um x 4 um: top edges are 2 um long, right edges 2 um;
+    graded in r (ratio 4 over 3 elements), the longest top edge is the outermost one."""
+    from jaxcell.mesh import rectangle
+
+    assert rectangle(6.0, 4.0, 3, 2).longest_edge("top") == pytest.approx(2.0, rel=1e-12)
+    graded = rectangle(6.0, 4.0, 3, 2, r_grading=4.0)
+    corners = np.unique(graded.nodes[graded.nodes_tagged("top")][:, 0])[::2]  # mid-edge nodes interleave
+    widths = np.diff(corners)
+    assert graded.longest_edge("top") == pytest.approx(widths.max(), rel=1e-12)
+    assert widths.max() / widths.min() == pytest.approx(4.0, rel=1e-9)

@@ -117,6 +117,11 @@ class Mesh:
         """Boundary edges (k, 3) with tag ``name``, in boundary (counter-clockwise chain) order."""
         return self.boundary_edges[self.edge_tags == self.tag_id(name)]
 
+    def longest_edge(self, name: str) -> float:
+        """Longest chord (um, end node to end node) among the boundary edges tagged ``name``."""
+        edges = self.nodes[self.edges_tagged(name)]
+        return float(np.max(np.linalg.norm(edges[:, 2] - edges[:, 0], axis=1)))
+
     def nodes_tagged(self, name: str) -> np.ndarray:
         """Sorted unique node ids on the edges tagged ``name``."""
         return np.unique(self.edges_tagged(name)).astype(np.int32)

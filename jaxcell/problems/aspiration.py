@@ -73,9 +73,7 @@ def aspiration_problem(
     if mesh is None:
         mesh = half_disc(cell_radius, refinement=refinement, pole_grading=2.0, surface_grading=2.0)
     if contact_points is None:
-        edges = mesh.nodes[mesh.edges_tagged("surface")]
-        longest = float(np.max(np.linalg.norm(edges[:, 2] - edges[:, 0], axis=1)))
-        contact_points = max(8, int(np.ceil(longest / (half / 16.0))))
+        contact_points = max(8, int(np.ceil(mesh.longest_edge("surface") / (half / 16.0))))
     top = int(np.argmax(mesh.nodes[:, 1]))
     bottom = int(np.argmin(mesh.nodes[:, 1]))
     common = dict(

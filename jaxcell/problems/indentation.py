@@ -84,9 +84,7 @@ def indentation_problem(
         mesh = half_disc(cell_radius, refinement=refinement, pole_grading=pole_grading, surface_grading=surface_grading)
     R = float(np.max(mesh.nodes[:, 1]))
     if contact_points is None:
-        edges = mesh.nodes[mesh.edges_tagged("surface")]
-        longest = float(np.max(np.linalg.norm(edges[:, 2] - edges[:, 0], axis=1)))
-        contact_points = min(64, max(4, int(np.ceil(longest / (_sharpest_radius(probe) / 8.0)))))
+        contact_points = min(64, max(4, int(np.ceil(mesh.longest_edge("surface") / (_sharpest_radius(probe) / 8.0)))))
     placed = _touching(probe, R)
     bottom = int(np.argmin(mesh.nodes[:, 1]))
     problem = StaticProblem.build(
