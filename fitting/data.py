@@ -135,18 +135,24 @@ class Preprocessed:
     baseline_offset_pN: float
     noise_pN: float  # standard deviation of the baseline residual
     contact_height_um: float
+    approach_points: int = 0  # the curve's first points that belong to the approach
 
 
-def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=5.0, spring_constant=None, meta=None) -> Preprocessed:
+def preprocess(
+    height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=5.0, spring_constant=None, retract=None, meta=None
+) -> Preprocessed:
     """Approach segment (height decreasing) -> force-depth curve from first contact.
 
     The baseline (tilt and offset) is a line fitted to force against height over the first
     ``baseline_fraction`` of the approach and subtracted. The contact point is the last point
     before the corrected force rises for good above ``threshold`` baseline noise levels. With
     the cantilever's ``spring_constant`` (N/m) the depth is the indentation: the height travelled
-    since contact less the cantilever's deflection F / k.
+    since contact less the cantilever's deflection F / k. ``retract``: the retract segment's
+    (height, force, time), appended with the same baseline and contact point up to the first
+    point where the probe is back above the contact height.
     """
     h, f, t = (np.asarray(a, dtype=float) for a in (height_um, force_pN, time_s))
+    n_approach = h.size
     n_base = max(3, int(baseline_fraction * h.size))
     slope, offset = np.polyfit(h[:n_base], f[:n_base], 1)
     corrected = f - (slope * h + offset)
@@ -156,6 +162,12 @@ def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=
     if above.sum() == 0 or below.size == 0 or below[-1] >= h.size - 3:
         raise ParameterError("preprocess: no contact found (the corrected force never rises above the baseline noise)")
     k = int(below[-1])
+    if retract is not None:
+        hr, fr, tr = (np.asarray(a, dtype=float) for a in retract)
+        back = np.flatnonzero(hr >= h[k])
+        end = int(back[0]) + 1 if back.size else hr.size
+        h, t = np.concatenate([h, hr[:end]]), np.concatenate([t, tr[:end]])
+        corrected = np.concatenate([corrected, fr[:end] - (slope * hr[:end] + offset)])
     depth = h[k] - h[k:]
     if spring_constant is not None:
         if not float(spring_constant) > 0:
@@ -163,14 +175,16 @@ def preprocess(height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=
         depth = depth - (corrected[k:] - corrected[k]) / float(spring_constant) * 1e-6  # pN / (N/m) = 1e-6 um
     keep = np.concatenate([[True], np.diff(t[k:]) > 0])
     curve = ForceCurve(t[k:][keep] - t[k], depth[keep], corrected[k:][keep], dict(meta or {}))
-    return Preprocessed(curve, float(slope), float(offset), noise, float(h[k]))
+    return Preprocessed(curve, float(slope), float(offset), noise, float(h[k]), n_approach - k)
 
 
-def load_afm(path, *, index=0, baseline_fraction=0.5, threshold=5.0) -> Preprocessed:
+def load_afm(path, *, index=0, segment="approach", baseline_fraction=0.5, threshold=5.0) -> Preprocessed:
     """An instrument file read by afmformats (JPK, Asylum, Optics11, ...): curve ``index``,
-    its approach segment, converted to um and pN and preprocessed (see ``preprocess``; the
-    depth is corrected for the cantilever deflection with the file's spring constant).
-    The retract segment is not used yet."""
+    its approach segment (``segment="approach"``) or approach and retract (``"cycle"``),
+    converted to um and pN and preprocessed (see ``preprocess``; the depth is corrected for
+    the cantilever deflection with the file's spring constant)."""
+    if segment not in ("approach", "cycle"):
+        raise ParameterError(f"load_afm: segment = {segment!r}; expected 'approach' or 'cycle'")
     try:
         import afmformats
     except ImportError:  # pragma: no cover - a declared dependency
@@ -182,16 +196,21 @@ def load_afm(path, *, index=0, baseline_fraction=0.5, threshold=5.0) -> Preproce
     if not 0 <= index < len(curves):
         raise ParameterError(f"load_afm: index = {index} but {path!r} holds {len(curves)} curve(s)")
     fd = curves[index]
-    sel = np.asarray(fd["segment"]) == 0
-    height = np.asarray(fd["height (measured)"])[sel] * 1e6
-    force = np.asarray(fd["force"])[sel] * 1e12
-    time = np.asarray(fd["time"])[sel]
-    meta = {"source": os.path.basename(path), "segment": "approach"}
+    seg = np.asarray(fd["segment"])
+
+    def columns(sel):
+        return np.asarray(fd["height (measured)"])[sel] * 1e6, np.asarray(fd["force"])[sel] * 1e12, np.asarray(fd["time"])[sel]
+
+    height, force, time = columns(seg == 0)
+    retract = columns(seg == 1) if segment == "cycle" else None
+    if retract is not None and retract[0].size == 0:
+        raise ParameterError(f"load_afm: {path!r} has no retract segment")
+    meta = {"source": os.path.basename(path), "segment": segment}
     for key, name, scale in (("spring constant", "spring_constant_N_per_m", 1.0), ("speed approach", "speed_um_per_s", 1e6)):
         value = fd.metadata.get(key)
         if value is not None:
             meta[name] = float(value) * scale
     return preprocess(
         height, force, time, baseline_fraction=baseline_fraction, threshold=threshold,
-        spring_constant=meta.get("spring_constant_N_per_m"), meta=meta,
+        spring_constant=meta.get("spring_constant_N_per_m"), retract=retract, meta=meta,
     )

@@ -233,3 +233,24 @@ def test_cli_fit_prints_one_json_object_and_rejects_bad_files(tmp_path, capsys):
     assert len(err) == 1 and "missing column" in err[0] and "depth_um" in err[0]
     assert main(["fit", str(path), "--free", "E"]) == 2
     assert "'E' is not one of model maxwell's" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not os.path.isdir(DATA), reason="../shared/data is absent (real instrument files are not in the repository)")
+def test_real_file_cycle_segment_selection():
+    """``segment="cycle"``: the approach from contact, then the retract until the probe is back
+    above the contact height: the piezo travel (indentation plus deflection) peaks where the
+    segments meet (within 10 samples, 5 ms) and is back to zero at the end; a bad segment name
+    is refused. (At the end this section pulls on the bead with about -420 pN: adhesion.)"""
+    path = os.path.join(DATA, "zebrafish-head-section-gray-matter.jpk-force")
+    app = load_afm(path)
+    cyc = load_afm(path, segment="cycle")
+    c = cyc.curve
+    n = cyc.approach_points
+    assert n == len(app.curve) and len(c) > n
+    np.testing.assert_allclose(c.depth_um[:n], app.curve.depth_um, atol=1e-12)
+    travel = c.depth_um + (c.force_pN - c.force_pN[0]) / c.meta["spring_constant_N_per_m"] * 1e-6
+    assert abs(int(np.argmax(travel)) - (n - 1)) <= 10  # the measured height lags the piezo by ~5 samples
+    assert travel[-1] <= 1e-9 and travel[-2] > 0.0
+    print(f"cycle: {len(c)} points, {n} approach; force at the end {c.force_pN[-1]:.0f} pN (peak {c.force_pN.max():.0f})")
+    with pytest.raises(ParameterError, match="segment"):
+        load_afm(path, segment="dwell")
