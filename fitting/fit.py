@@ -39,16 +39,18 @@ class FitResult:
     starts: tuple = ()  # multi-start: (start values, cost, converged) of every start
 
     def to_json(self) -> dict:
-        """The fit as plain JSON types (the command line's output)."""
+        """The fit as plain JSON types (the command line's output); what could not be
+        computed (a failed fit's intervals) is null."""
+        num = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
         return {
-            "params": {k: float(v) for k, v in self.values.items()},
+            "params": {k: num(v) for k, v in self.values.items()},
             "free": list(self.free),
-            "stderr": {k: float(v) for k, v in self.stderr.items()},
-            "ci95": {k: [float(a), float(b)] for k, (a, b) in self.ci95.items()},
-            "correlation": np.asarray(self.correlation).tolist(),
-            "rmse_pN": self.rmse,
-            "noise_pN": self.noise,
-            "cost": self.cost,
+            "stderr": {k: num(v) for k, v in self.stderr.items()},
+            "ci95": {k: [num(a), num(b)] for k, (a, b) in self.ci95.items()},
+            "correlation": [[num(v) for v in row] for row in np.asarray(self.correlation)],
+            "rmse_pN": num(self.rmse),
+            "noise_pN": num(self.noise),
+            "cost": num(self.cost),
             "iterations": self.iterations,
             "converged": bool(self.converged),
             "message": self.message,
@@ -169,6 +171,12 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     dof = max(m - k, 1)
     cost = float(r @ r)
     sigma2 = cost / dof
+    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+        J = np.full((r.size, k), np.nan)
+        nan = {n: float("nan") for n in coords.free}
+        values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}
+        return FitResult(values, nan, {n: (float("nan"), float("nan")) for n in coords.free}, np.full((k, k), np.nan), coords.free,
+                         float("nan"), float("nan"), iterations, r, False, message, float("nan"), J)
     JTJ = J.T @ J
     cov_theta = sigma2 * np.linalg.pinv(JTJ)
     sd_theta = np.sqrt(np.maximum(np.diag(cov_theta), 0.0))
@@ -194,8 +202,10 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps):
     (Marquardt's diagonal scaling). Converged when the step is below atol + rtol |theta|."""
     r = np.asarray(f(theta))
     if not np.all(np.isfinite(r)):
-        return theta, r, np.asarray(jac(theta)), 0, False, "the residuals are not finite at the initial values"
+        return theta, r, np.full((r.size, theta.size), np.nan), 0, False, "the simulation fails at the initial values"
     J = np.asarray(jac(theta))
+    if not np.all(np.isfinite(J)):
+        return theta, r, J, 0, False, "the Jacobian is not finite at the initial values"
     cost, lam = float(r @ r), 1e-3
     for it in range(1, max_steps + 1):
         A, g = J.T @ J, J.T @ r
@@ -206,6 +216,8 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps):
         if np.isfinite(cost_new) and cost_new < cost:
             theta, r, cost, lam = trial, r_new, cost_new, max(lam / 3.0, 1e-12)
             J = np.asarray(jac(theta))
+            if not np.all(np.isfinite(J)):
+                return theta, r, J, it, False, f"the Jacobian is not finite at step {it} (cost {cost:.6g})"
             if np.all(np.abs(step) <= atol + rtol * np.abs(theta)):
                 return theta, r, J, it, True, ""
         else:

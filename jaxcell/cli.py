@@ -288,11 +288,11 @@ def _cmd_fit(args) -> int:
     out = {"data": os.path.basename(args.data), "model": args.model, **probe_info, "points": len(curve),
            "geometry": "cell" if args.layer_thickness is None else f"layer {args.layer_thickness} um",
            "refinement": args.refinement, **res.to_json()}
-    out["rmse_relative"] = res.rmse / float(np.max(np.abs(curve.force_pN)))
+    out["rmse_relative"] = res.rmse / float(np.max(np.abs(curve.force_pN))) if np.isfinite(res.rmse) else None
     if prep is not None:
         out["preprocessing"] = {"baseline_slope_pN_per_um": prep.baseline_slope_pN_per_um, "baseline_offset_pN": prep.baseline_offset_pN,
                                 "noise_pN": prep.noise_pN, "contact_height_um": prep.contact_height_um}
-    if args.out:
+    if args.out and res.converged:
         fitted = np.asarray(curve.force_pN) + res.residuals
         lines = ["time_s,depth_um,force_pN,fitted_pN,residual_pN"] + [
             f"{t:.8g},{d:.8g},{f:.8g},{g:.8g},{r:.8g}" for t, d, f, g, r in zip(curve.time_s, curve.depth_um, curve.force_pN, fitted, res.residuals)
@@ -307,7 +307,10 @@ def _cmd_fit(args) -> int:
             print(f"  {name:>12} = {res.values[name]:.6g}  (stderr {res.stderr[name]:.3g}; 95% [{lo:.6g}, {hi:.6g}])")
         for name in sorted(set(res.values) - set(res.free)):
             print(f"  {name:>12} = {res.values[name]:.6g}  (fixed)")
-        print(f"  rmse {res.rmse:.4g} pN ({100 * out['rmse_relative']:.2f}% of the peak force); converged: {res.converged} {res.message}")
+        if res.converged:
+            print(f"  rmse {res.rmse:.4g} pN ({100 * out['rmse_relative']:.2f}% of the peak force)")
+        else:
+            print(f"  the fit did not converge: {res.message}")
     return 0 if res.converged else 1
 
 
