@@ -171,13 +171,14 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     dof = max(m - k, 1)
     cost = float(r @ r)
     sigma2 = cost / dof
-    if not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+    with np.errstate(over="ignore", invalid="ignore"):
+        JTJ = J.T @ J
+    if not (np.all(np.isfinite(JTJ)) and np.all(np.isfinite(r))):
         J = np.full((r.size, k), np.nan)
         nan = {n: float("nan") for n in coords.free}
         values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}
         return FitResult(values, nan, {n: (float("nan"), float("nan")) for n in coords.free}, np.full((k, k), np.nan), coords.free,
-                         float("nan"), float("nan"), iterations, r, False, message, float("nan"), J)
-    JTJ = J.T @ J
+                         float("nan"), float("nan"), iterations, r, False, message or "the Jacobian overflows", float("nan"), J)
     cov_theta = sigma2 * np.linalg.pinv(JTJ)
     sd_theta = np.sqrt(np.maximum(np.diag(cov_theta), 0.0))
     values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}

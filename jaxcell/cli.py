@@ -252,7 +252,7 @@ def _cmd_fit(args) -> int:
     if args.data.lower().endswith(".csv"):
         curve, prep = load_csv(args.data), None
     else:
-        prep = load_afm(args.data)
+        prep = load_afm(args.data, segment=args.segment)
         curve = prep.curve
     if args.points and len(curve) > args.points:
         curve = curve.downsampled(args.points)
@@ -382,6 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_argument("--probe-radius", type=_positive("probe radius"), default=None, help="flat or sphere radius, um (default: the file's, else 1)")
     fit.add_argument("--corner-radius", type=_nonnegative("corner radius"), default=None, help="flat punch corner, um (default 0.15)")
     fit.add_argument("--half-angle", type=_positive("half angle"), default=None, help="cone half-angle, degrees (default 35)")
+    fit.add_argument("--segment", choices=("approach", "cycle"), default="approach",
+                     help="instrument files: fit the approach, or approach and retract (default approach)")
     fit.add_argument("--layer-thickness", type=_positive("layer thickness"), default=None,
                      help="indent a layer of this thickness (um) bonded to a slide, e.g. a tissue section, instead of a cell")
     fit.add_argument("--points", type=_positive_int("points"), default=40, help="resample the curve to this many points (default 40)")
