@@ -28,6 +28,13 @@ PARAMETERS = {
 }
 
 
+#: Instrument effects, any model (all zero by default; may be negative, fit them unbounded):
+#: the true contact lies ``contact_offset`` (um) before the detected one; the force carries a
+#: residual baseline ``force_offset`` (pN) + ``force_tilt`` (pN/um) x depth; the probe feels a
+#: viscous drag ``drag`` (pN s/um) x its speed.
+INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "drag": 0.0}
+
+
 def material(model: str, values: dict, *, scheme: str = "exponential", finite_strain: bool = True):
     """The jaxcell material of ``model`` at parameter ``values`` (may be traced)."""
     if model == "maxwell":
@@ -61,14 +68,14 @@ class IndentationModel:
             raise ParameterError(f"model = {self.model!r}; expected one of {sorted(PARAMETERS)}")
 
     def defaults(self) -> dict:
-        return dict(PARAMETERS[self.model])
+        return {**PARAMETERS[self.model], **INSTRUMENT}
 
     def simulator(self, curve: ForceCurve, values: dict):
         """``simulate(values) -> force (pN)`` at the curve's times, for parameters near
         ``values`` (which fix the mesh's reference cell radius)."""
-        unknown = sorted(set(values) - set(PARAMETERS[self.model]))
+        unknown = sorted(set(values) - set(self.defaults()))
         if unknown:
-            raise ParameterError(f"unknown parameter(s) {unknown} for model {self.model}; it has {sorted(PARAMETERS[self.model])}")
+            raise ParameterError(f"unknown parameter(s) {unknown} for model {self.model}; it has {sorted(self.defaults())}")
         values = {**self.defaults(), **values}
         probe = flat_punch() if self.probe is None else self.probe
         mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain)
@@ -86,7 +93,9 @@ class IndentationModel:
                 refinement=self.refinement, contact_smoothing=self.contact_smoothing,
             )
         times = jnp.asarray(curve.time_s - curve.time_s[0])
-        program = LoadProgram(np.asarray(times), np.maximum(curve.depth_um, 0.0))
+        measured_depth = jnp.asarray(curve.depth_um)
+        # probe speed at each point: the slope of the program segment that ends there
+        speed = jnp.asarray(np.gradient(curve.depth_um, curve.time_s))
         controller = StepController(adaptive=False)
         model, scheme, fs, step = self.model, self.scheme, self.finite_strain, self.max_depth_step
         n_steps = int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 16
@@ -96,13 +105,15 @@ class IndentationModel:
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
             problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs), v["gamma"]))
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
+            program = LoadProgram(times, jnp.maximum(measured_depth + v["contact_offset"], 0.0))
             res = indent(
                 setup, program, times, controller=controller, dt0=1.0, adjoint="forward", max_steps=n_steps, max_depth_step=step,
                 throw=False,
             )
             # A run that fails (e.g. at an optimiser's trial point) gives non-finite forces, which
             # the optimisers reject; jaxcell itself never returns them.
-            return jnp.where(res.result == RESULTS.successful._value, res.force_pN, jnp.nan)
+            force = res.force_pN + v["force_offset"] + v["force_tilt"] * measured_depth + v["drag"] * speed
+            return jnp.where(res.result == RESULTS.successful._value, force, jnp.nan)
 
         return simulate
 

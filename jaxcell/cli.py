@@ -247,7 +247,7 @@ def _cmd_fit(args) -> int:
     import numpy as np
 
     from fitting import fit_least_squares, fit_multistart, load_afm, load_csv
-    from fitting.model import PARAMETERS, IndentationModel
+    from fitting.model import INSTRUMENT, PARAMETERS, IndentationModel
 
     if args.data.lower().endswith(".csv"):
         curve, prep = load_csv(args.data), None
@@ -256,7 +256,7 @@ def _cmd_fit(args) -> int:
         curve = prep.curve
     if args.points and len(curve) > args.points:
         curve = curve.downsampled(args.points)
-    known = PARAMETERS[args.model]
+    known = {**PARAMETERS[args.model], **INSTRUMENT}
     free = tuple(filter(None, (t.strip() for t in args.free.split(","))))
     fixed = _assignments(args.fix or "", "--fix")
     start = _assignments(args.start or "", "--start")
@@ -274,6 +274,8 @@ def _cmd_fit(args) -> int:
     elif "cell_radius_um" in curve.meta and "cell_radius" not in fixed and "cell_radius" not in start:
         values["cell_radius"] = float(curve.meta["cell_radius_um"])
     for name, v in values.items():
+        if name in INSTRUMENT:
+            continue
         if not (v >= 0 if name == "gamma" and name not in free else v > 0):
             raise ValueError(f"{name} = {v} must be {'>= 0' if name == 'gamma' and name not in free else '> 0'}")
     probe, probe_info = _probe_from(args, curve.meta)
@@ -281,10 +283,11 @@ def _cmd_fit(args) -> int:
         args.model, probe, refinement=args.refinement, layer_thickness=args.layer_thickness, max_depth_step=args.max_depth_step
     )
     residuals = model.residuals(curve, values)
+    bounds = {n: (None, None) for n in free if n in INSTRUMENT}  # offsets may be negative
     if args.starts > 1:
-        res = fit_multistart(residuals, values, free, starts=args.starts, method=args.method)
+        res = fit_multistart(residuals, values, free, starts=args.starts, method=args.method, bounds=bounds)
     else:
-        res = fit_least_squares(residuals, values, free, method=args.method, throw=False)
+        res = fit_least_squares(residuals, values, free, method=args.method, bounds=bounds, throw=False)
     out = {"data": os.path.basename(args.data), "model": args.model, **probe_info, "points": len(curve),
            "geometry": "cell" if args.layer_thickness is None else f"layer {args.layer_thickness} um",
            "refinement": args.refinement, **res.to_json()}
@@ -374,7 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit = sub.add_parser("fit", help="fit a cell model to a measured force curve (CSV or an instrument file)")
     fit.add_argument("data", help="CSV (time_s,depth_um,force_pN) or an instrument file read by afmformats (JPK, ...)")
     fit.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
-    fit.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu)")
+    fit.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu); besides the model's, "
+                     "the instrument effects contact_offset (um), force_offset (pN), force_tilt (pN/um), drag (pN s/um)")
     fit.add_argument("--fix", default="", help="fixed values, e.g. gamma=31,cell_radius=4")
     fit.add_argument("--start", default="", help="initial values of free parameters, e.g. G=100,mu=20")
     fit.add_argument("--cell-radius", type=_positive("cell radius"), default=None, help="um (default: the file's cell_radius_um, else 4)")

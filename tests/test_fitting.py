@@ -254,3 +254,27 @@ def test_real_file_cycle_segment_selection():
     print(f"cycle: {len(c)} points, {n} approach; force at the end {c.force_pN[-1]:.0f} pN (peak {c.force_pN.max():.0f})")
     with pytest.raises(ParameterError, match="segment"):
         load_afm(path, segment="dwell")
+
+
+def test_instrument_effects_in_the_model():
+    """The instrument parameters of ``IndentationModel``: a force offset and tilt and a probe
+    drag add exactly F0 + F1 depth + c v (v from the sampled depth, 5.1 um/s in loading); a
+    contact offset d0 equals simulating the depth d + d0 (to 1e-9 pN)."""
+    from fitting.model import IndentationModel
+
+    t = np.linspace(0.0, 1.0 / 5.1, 9)
+    depth = 5.1 * t
+    curve = ForceCurve(t, depth, np.zeros_like(t))
+    model = IndentationModel(refinement=2)
+    base = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
+    plain = np.asarray(model.simulator(curve, base)(base))
+    extra = {**base, "force_offset": 7.0, "force_tilt": -3.0, "drag": 2.0}
+    with_instrument = np.asarray(model.simulator(curve, extra)(extra))
+    np.testing.assert_allclose(with_instrument - plain, 7.0 - 3.0 * depth + 2.0 * 5.1, atol=1e-9)
+    shifted = {**base, "contact_offset": 0.1}
+    a = np.asarray(model.simulator(curve, shifted)(shifted))
+    b = np.asarray(model.simulator(ForceCurve(t, depth + 0.1, np.zeros_like(t)), base)(base))
+    assert a[0] > 1.0  # already indented 0.1 um at the detected contact
+    np.testing.assert_allclose(a, b, atol=1e-9)
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        model.simulator(curve, {"E": 1.0})
