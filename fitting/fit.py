@@ -198,9 +198,11 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     )
 
 
-def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps):
+def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10):
     """Host-side Levenberg-Marquardt on jitted residual and forward-mode Jacobian functions
-    (Marquardt's diagonal scaling). Converged when the step is below atol + rtol |theta|."""
+    (Marquardt's diagonal scaling). Converged when the step is below atol + rtol |theta|, or
+    when an accepted step lowers the cost by less than ``ftol`` of itself (a parameter drifting
+    towards a bound of its transform, e.g. a modulus the data do not need going to zero)."""
     r = np.asarray(f(theta))
     if not np.all(np.isfinite(r)):
         return theta, r, np.full((r.size, theta.size), np.nan), 0, False, "the simulation fails at the initial values"
@@ -215,12 +217,15 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps):
         r_new = np.asarray(f(trial))
         cost_new = float(r_new @ r_new)
         if np.isfinite(cost_new) and cost_new < cost:
+            stalled = cost - cost_new <= ftol * cost
             theta, r, cost, lam = trial, r_new, cost_new, max(lam / 3.0, 1e-12)
             J = np.asarray(jac(theta))
             if not np.all(np.isfinite(J)):
                 return theta, r, J, it, False, f"the Jacobian is not finite at step {it} (cost {cost:.6g})"
             if np.all(np.abs(step) <= atol + rtol * np.abs(theta)):
                 return theta, r, J, it, True, ""
+            if stalled:
+                return theta, r, J, it, True, f"the cost decreased by less than {ftol:g} of itself"
         else:
             if np.all(np.abs(step) <= atol + rtol * np.abs(theta)):
                 return theta, r, J, it, True, "no further decrease at the step tolerance"

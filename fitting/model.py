@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxcell import ParameterError
 from jaxcell.contact import AbstractObstacle
-from jaxcell.materials import maxwell, newtonian, standard_solid
+from jaxcell.materials import maxwell, newtonian, prony, standard_solid
 from jaxcell.problems.indentation import flat_punch, indent, indentation_problem, layer_indentation_problem, with_cell_radius
 from jaxcell.problems.transient import LoadProgram, StepController
 from jaxcell.solvers import RESULTS
@@ -35,8 +35,30 @@ PARAMETERS = {
 INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "drag": 0.0}
 
 
-def material(model: str, values: dict, *, scheme: str = "exponential", finite_strain: bool = True):
-    """The jaxcell material of ``model`` at parameter ``values`` (may be traced)."""
+#: Material extensions of the Maxwell cell (the diagnosis candidates), their parameters and
+#: starting values relative to (G, mu): a parallel spring (long-term modulus G_inf, Pa) and a
+#: second relaxation mode (G_2 Pa, mu_2 Pa s; a Prony series of two terms).
+EXTENSIONS = {
+    "long_term_modulus": {"G_inf": ("G", 0.1)},
+    "second_mode": {"G_2": ("G", 0.5), "mu_2": ("mu", 10.0)},
+}
+
+
+def material(model: str, values: dict, *, scheme: str = "exponential", finite_strain: bool = True, extensions=()):
+    """The jaxcell material of ``model`` at parameter ``values`` (may be traced), with the
+    Maxwell ``extensions`` (keys of ``EXTENSIONS``)."""
+    if model == "maxwell" and extensions:
+        unknown = sorted(set(extensions) - set(EXTENSIONS))
+        if unknown:
+            raise ParameterError(f"unknown extension(s) {unknown}; expected some of {sorted(EXTENSIONS)}")
+        G_inf = values["G_inf"] if "long_term_modulus" in extensions else 0.0
+        moduli, viscosities = [values["G"]], [values["mu"]]
+        if "second_mode" in extensions:
+            moduli.append(values["G_2"])
+            viscosities.append(values["mu_2"])
+        return prony(G_inf, jnp.stack(moduli), jnp.stack(viscosities), scheme=scheme, finite_strain=finite_strain)
+    if extensions:
+        raise ParameterError(f"extensions {list(extensions)} apply to the maxwell model, not {model}")
     if model == "maxwell":
         return maxwell(values["G"], values["mu"], scheme=scheme, finite_strain=finite_strain)
     if model == "standard-solid":
@@ -62,13 +84,21 @@ class IndentationModel:
     contact_smoothing: float = 0.005
     layer_thickness: float | None = None
     fine_size: float | None = None
+    extensions: tuple = ()
 
     def __post_init__(self):
         if self.model not in PARAMETERS:
             raise ParameterError(f"model = {self.model!r}; expected one of {sorted(PARAMETERS)}")
+        unknown = sorted(set(self.extensions) - set(EXTENSIONS))
+        if unknown or (self.extensions and self.model != "maxwell"):
+            raise ParameterError(f"extensions = {list(self.extensions)}: expected some of {sorted(EXTENSIONS)}, on the maxwell model")
 
     def defaults(self) -> dict:
-        return {**PARAMETERS[self.model], **INSTRUMENT}
+        out = {**PARAMETERS[self.model], **INSTRUMENT}
+        for ext in self.extensions:
+            for name, (ref, factor) in EXTENSIONS[ext].items():
+                out[name] = factor * out[ref]
+        return out
 
     def simulator(self, curve: ForceCurve, values: dict):
         """``simulate(values) -> force (pN)`` at the curve's times, for parameters near
@@ -78,7 +108,8 @@ class IndentationModel:
             raise ParameterError(f"unknown parameter(s) {unknown} for model {self.model}; it has {sorted(self.defaults())}")
         values = {**self.defaults(), **values}
         probe = flat_punch() if self.probe is None else self.probe
-        mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain)
+        ext = tuple(self.extensions)
+        mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain, extensions=ext)
         layer = self.layer_thickness is not None
         if layer:
             depth = float(np.max(curve.depth_um))
@@ -103,7 +134,7 @@ class IndentationModel:
         def simulate(v):
             v = {**values, **v}
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
-            problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs), v["gamma"]))
+            problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs, extensions=ext), v["gamma"]))
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
             program = LoadProgram(times, jnp.maximum(measured_depth + v["contact_offset"], 0.0))
             res = indent(

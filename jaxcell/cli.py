@@ -243,19 +243,24 @@ def _probe_from(args, meta):
     raise ValueError(f"probe = {kind!r}; expected flat, sphere or cone")
 
 
-def _cmd_fit(args) -> int:
-    import numpy as np
+def _load_curve(path, args):
+    """(curve, preprocessing or None): a CSV as it is, an instrument file preprocessed."""
+    from fitting import load_afm, load_csv
 
-    from fitting import fit_least_squares, fit_multistart, load_afm, load_csv
-    from fitting.model import INSTRUMENT, PARAMETERS, IndentationModel
-
-    if args.data.lower().endswith(".csv"):
-        curve, prep = load_csv(args.data), None
+    if path.lower().endswith(".csv"):
+        curve, prep = load_csv(path), None
     else:
-        prep = load_afm(args.data, segment=args.segment)
+        prep = load_afm(path, segment=args.segment)
         curve = prep.curve
     if args.points and len(curve) > args.points:
         curve = curve.downsampled(args.points)
+    return curve, prep
+
+
+def _fit_setup(args, curve):
+    """(model, starting values, free names, probe description) from the fit options."""
+    from fitting.model import INSTRUMENT, PARAMETERS, IndentationModel
+
     known = {**PARAMETERS[args.model], **INSTRUMENT}
     free = tuple(filter(None, (t.strip() for t in args.free.split(","))))
     fixed = _assignments(args.fix or "", "--fix")
@@ -282,6 +287,17 @@ def _cmd_fit(args) -> int:
     model = IndentationModel(
         args.model, probe, refinement=args.refinement, layer_thickness=args.layer_thickness, max_depth_step=args.max_depth_step
     )
+    return model, values, free, probe_info
+
+
+def _cmd_fit(args) -> int:
+    import numpy as np
+
+    from fitting import fit_least_squares, fit_multistart
+    from fitting.model import INSTRUMENT
+
+    curve, prep = _load_curve(args.data, args)
+    model, values, free, probe_info = _fit_setup(args, curve)
     residuals = model.residuals(curve, values)
     bounds = {n: (None, None) for n in free if n in INSTRUMENT}  # offsets may be negative
     if args.starts > 1:
@@ -317,6 +333,61 @@ def _cmd_fit(args) -> int:
     return 0 if res.converged else 1
 
 
+def _cmd_diagnose(args) -> int:
+    import numpy as np
+
+    from fitting.diagnose import diagnose
+
+    loaded = [_load_curve(path, args) for path in args.data]
+    curves = [c for c, _ in loaded]
+    model, values, free, probe_info = _fit_setup(args, curves[0])
+    noise = [p.noise_pN if p is not None else 1.0 for _, p in loaded] if len(curves) > 1 else None
+    d = diagnose(curves, model=model, values=values, free=free, noise=noise)
+    out = {"data": [os.path.basename(p) for p in args.data], "model": args.model, **probe_info,
+           **d.to_json(scale=float(max(np.max(np.abs(c.force_pN)) for c in curves)))}
+    if args.report:
+        os.makedirs(args.report, exist_ok=True)
+        _write_atomic(os.path.join(args.report, "diagnosis.json"), json.dumps(out, indent=1) + "\n")
+        depth = np.concatenate([c.depth_um for c in curves])
+        time = np.concatenate([c.time_s for c in curves])
+        lines = ["time_s,depth_um,residual_before_pN,residual_after_pN"] + [
+            f"{t:.8g},{x:.8g},{a:.8g},{b:.8g}" for t, x, a, b in zip(time, depth, d.before.residuals, d.after.residuals)
+        ]
+        _write_atomic(os.path.join(args.report, "residuals.csv"), "\n".join(lines) + "\n")
+        _plot_residuals(os.path.join(args.report, "residuals.png"), time, d.before.residuals, d.after.residuals, d.added)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"Diagnosis of {', '.join(out['data'])}: {d.statement}")
+        print(f"  before: rmse {d.before.rmse:.4g} pN; after: rmse {d.after.rmse:.4g} pN")
+        for c in out["candidates"]:
+            print(f"  candidate {c['name']:>24}: BIC {c['score_bic']:.2f}, cross-validated rmse {c['cv_rmse_pN']:.4g}")
+    return 0
+
+
+def _plot_residuals(path, time, before, after, added):
+    """Residuals before and after as a PNG (skipped without matplotlib)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(time, before, "o-", ms=3, label="base model")
+    ax.plot(time, after, "s-", ms=3, label="with " + (", ".join(added) if added else "nothing added"))
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("residual (pN)")
+    ax.legend()
+    fig.tight_layout()
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
 def _add_material_arguments(parser) -> None:
     """The cell model options shared by the experiments (defaults: Dong's Maxwell cell)."""
     parser.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
@@ -332,6 +403,29 @@ def _add_run_arguments(parser, *, refinement, json_help, out_help) -> None:
     parser.add_argument("--rtol", type=_positive("rtol"), default=1e-3, help="time-step error tolerance (default 1e-3)")
     parser.add_argument("--json", action="store_true", help=json_help)
     parser.add_argument("--out", help=out_help)
+
+
+def _add_fit_arguments(parser) -> None:
+    """Options shared by ``fit`` and ``diagnose``: the model, its parameters, the geometry."""
+    parser.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
+    parser.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu); besides the model's, "
+                        "the instrument effects contact_offset (um), force_offset (pN), force_tilt (pN/um), drag (pN s/um)")
+    parser.add_argument("--fix", default="", help="fixed values, e.g. gamma=31,cell_radius=4")
+    parser.add_argument("--start", default="", help="initial values of free parameters, e.g. G=100,mu=20")
+    parser.add_argument("--cell-radius", type=_positive("cell radius"), default=None, help="um (default: the file's cell_radius_um, else 4)")
+    parser.add_argument("--probe", choices=("flat", "sphere", "cone"), default=None, help="default: the file's probe, else flat")
+    parser.add_argument("--probe-radius", type=_positive("probe radius"), default=None, help="flat or sphere radius, um (default: the file's, else 1)")
+    parser.add_argument("--corner-radius", type=_nonnegative("corner radius"), default=None, help="flat punch corner, um (default 0.15)")
+    parser.add_argument("--half-angle", type=_positive("half angle"), default=None, help="cone half-angle, degrees (default 35)")
+    parser.add_argument("--segment", choices=("approach", "cycle"), default="approach",
+                        help="instrument files: fit the approach, or approach and retract (default approach)")
+    parser.add_argument("--layer-thickness", type=_positive("layer thickness"), default=None,
+                        help="indent a layer of this thickness (um) bonded to a slide, e.g. a tissue section, instead of a cell")
+    parser.add_argument("--points", type=_positive_int("points"), default=40, help="resample the curve to this many points (default 40)")
+    parser.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.02, help="largest probe travel per time step, um (default 0.02)")
+    parser.add_argument("--starts", type=_positive_int("starts"), default=1, help="multi-start: number of starting points (default 1)")
+    parser.add_argument("--method", choices=("lm", "optimistix"), default="lm", help="Levenberg-Marquardt implementation (default lm)")
+    parser.add_argument("--refinement", type=_positive_int("refinement"), default=3, help="mesh refinement level (default 3)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -376,28 +470,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     fit = sub.add_parser("fit", help="fit a cell model to a measured force curve (CSV or an instrument file)")
     fit.add_argument("data", help="CSV (time_s,depth_um,force_pN) or an instrument file read by afmformats (JPK, ...)")
-    fit.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
-    fit.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu); besides the model's, "
-                     "the instrument effects contact_offset (um), force_offset (pN), force_tilt (pN/um), drag (pN s/um)")
-    fit.add_argument("--fix", default="", help="fixed values, e.g. gamma=31,cell_radius=4")
-    fit.add_argument("--start", default="", help="initial values of free parameters, e.g. G=100,mu=20")
-    fit.add_argument("--cell-radius", type=_positive("cell radius"), default=None, help="um (default: the file's cell_radius_um, else 4)")
-    fit.add_argument("--probe", choices=("flat", "sphere", "cone"), default=None, help="default: the file's probe, else flat")
-    fit.add_argument("--probe-radius", type=_positive("probe radius"), default=None, help="flat or sphere radius, um (default: the file's, else 1)")
-    fit.add_argument("--corner-radius", type=_nonnegative("corner radius"), default=None, help="flat punch corner, um (default 0.15)")
-    fit.add_argument("--half-angle", type=_positive("half angle"), default=None, help="cone half-angle, degrees (default 35)")
-    fit.add_argument("--segment", choices=("approach", "cycle"), default="approach",
-                     help="instrument files: fit the approach, or approach and retract (default approach)")
-    fit.add_argument("--layer-thickness", type=_positive("layer thickness"), default=None,
-                     help="indent a layer of this thickness (um) bonded to a slide, e.g. a tissue section, instead of a cell")
-    fit.add_argument("--points", type=_positive_int("points"), default=40, help="resample the curve to this many points (default 40)")
-    fit.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.02, help="largest probe travel per time step, um (default 0.02)")
-    fit.add_argument("--starts", type=_positive_int("starts"), default=1, help="multi-start: number of starting points (default 1)")
-    fit.add_argument("--method", choices=("lm", "optimistix"), default="lm", help="Levenberg-Marquardt implementation (default lm)")
-    fit.add_argument("--refinement", type=_positive_int("refinement"), default=3, help="mesh refinement level (default 3)")
+    _add_fit_arguments(fit)
     fit.add_argument("--json", action="store_true", help="print one JSON object (params, stderr, ci95, rmse_pN, converged, ...)")
     fit.add_argument("--out", help="write data, fitted force and residual as CSV (atomically)")
     fit.set_defaults(func=_cmd_fit)
+
+    diag = sub.add_parser("diagnose", help="fit, test the residual for structure, add the missing effect, report before and after")
+    diag.add_argument("data", nargs="+", help="one or more curves (CSV or instrument files), fitted jointly")
+    _add_fit_arguments(diag)
+    diag.add_argument("--json", action="store_true", help="print one JSON object (before, after, added, candidates, ...)")
+    diag.add_argument("--report", help="write diagnosis.json, residuals.csv and residuals.png into this folder")
+    diag.set_defaults(func=_cmd_diagnose)
     return parser
 
 

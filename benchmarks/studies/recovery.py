@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from fitting import ForceCurve, fit_least_squares
+from fitting import ForceCurve, fit_least_squares, fit_multistart
 from fitting.model import IndentationModel
 from jaxcell._config import enable_compilation_cache
 
@@ -83,7 +83,12 @@ def seeds(n=20, G=185.0, mu=31.0):
         data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
         residual_of = residual_of or FIT_MODEL.residuals
         t0 = time.perf_counter()
-        res = fit_least_squares(residual_of(data, start), start, ("G", "mu"), rtol=RTOL, atol=RTOL)
+        # the refinement-3 run fails at a few parameter points (Newton cut back to dt_min at the
+        # punch corner): a start that fails is replaced by nearby ones
+        residual = residual_of(data, start)
+        res = fit_least_squares(residual, start, ("G", "mu"), rtol=RTOL, atol=RTOL, throw=False)
+        if not res.converged:
+            res = fit_multistart(residual, start, ("G", "mu"), rtol=RTOL, atol=RTOL, starts=3, spread=1.05, seed=seed)
         rec = _record(res, {"G": G, "mu": mu}, seed, "cycle, G and mu free", time.perf_counter() - t0)
         records.append(rec)
         _save(path, records)
@@ -121,8 +126,10 @@ def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=Fa
         fits = {
             "cycle, G and mu free": lambda: fit_least_squares(r, start, ("G", "mu"), rtol=RTOL, atol=RTOL),
             "downstroke, G and mu free": lambda: fit_least_squares(lambda v: r(v)[down], start, ("G", "mu"), rtol=RTOL, atol=RTOL),
-            "downstroke, tau fixed": lambda: fit_least_squares(
-                lambda v: r(v)[down], start, ("G",), tied={"mu": lambda v: tau * v["G"]}, rtol=RTOL, atol=RTOL
+            # multi-start: at (0.8 G, tau 0.8 G) of case 2 the refinement-3 run fails (Newton cut
+            # back to dt_min near the punch corner), so further starts are drawn
+            "downstroke, tau fixed": lambda: fit_multistart(
+                lambda v: r(v)[down], start, ("G",), tied={"mu": lambda v: tau * v["G"]}, rtol=RTOL, atol=RTOL, starts=3, spread=1.3
             ),
         }
         if not downstroke_free:
