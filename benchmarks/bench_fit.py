@@ -43,8 +43,10 @@ def run(refinements, repeats):
         def forces(p):
             return simulate({"G": p[0], "mu": p[1]})
 
+        simulate_reverse = IndentationModel(refinement=ref, max_depth_step=0.04, adjoint="reverse").simulator(curve, truth)
+
         def loss(p):
-            return jnp.sum((forces(p) - target) ** 2)
+            return jnp.sum((simulate_reverse({"G": p[0], "mu": p[1]}) - target) ** 2)
 
         p0 = jnp.array([185.0, 31.0])
         fwd = jax.jit(forces)
@@ -73,11 +75,13 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="refinement 2 only, 3 repeats; print, do not write RESULTS.md")
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--refinements", default="2,3", help="comma-separated mesh refinements (default 2,3)")
     args = parser.parse_args(argv)
     from jaxcell._config import enable_compilation_cache
 
     enable_compilation_cache()
-    refinements, repeats = ((2,), 3) if args.quick else ((2, 3), args.repeats)
+    refinements = tuple(int(r) for r in args.refinements.split(","))
+    refinements, repeats = ((2,), 3) if args.quick else (refinements, args.repeats)
     rows_grad, rows_fit = run(refinements, repeats)
     info = _common.machine_info()
     body = [

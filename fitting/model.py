@@ -85,6 +85,7 @@ class IndentationModel:
     layer_thickness: float | None = None
     fine_size: float | None = None
     extensions: tuple = ()
+    adjoint: str = "forward"  # "reverse" (checkpointed) for jax.grad of a scalar loss
 
     def __post_init__(self):
         if self.model not in PARAMETERS:
@@ -128,7 +129,7 @@ class IndentationModel:
         # probe speed at each point: the slope of the program segment that ends there
         speed = jnp.asarray(np.gradient(curve.depth_um, curve.time_s))
         controller = StepController(adaptive=False)
-        model, scheme, fs, step = self.model, self.scheme, self.finite_strain, self.max_depth_step
+        model, scheme, fs, step, adjoint = self.model, self.scheme, self.finite_strain, self.max_depth_step, self.adjoint
         n_steps = int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 16
 
         def simulate(v):
@@ -138,7 +139,7 @@ class IndentationModel:
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
             program = LoadProgram(times, jnp.maximum(measured_depth + v["contact_offset"], 0.0))
             res = indent(
-                setup, program, times, controller=controller, dt0=1.0, adjoint="forward", max_steps=n_steps, max_depth_step=step,
+                setup, program, times, controller=controller, dt0=1.0, adjoint=adjoint, max_steps=n_steps, max_depth_step=step,
                 throw=False,
             )
             # A run that fails (e.g. at an optimiser's trial point) gives non-finite forces, which

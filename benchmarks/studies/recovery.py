@@ -66,6 +66,16 @@ def _record(res, truth, seed, fit, wall):
     return rec
 
 
+def _in_joint_region(rec, truth, chi2_2_95=5.991464547107979):
+    """Whether the truth lies in the joint 95% (chi-squared, 2 dof) region of the Laplace
+    approximation, rebuilt in log space from the stored intervals and correlation."""
+    sd = np.array([(np.log(rec["ci95"][k][1]) - np.log(rec["ci95"][k][0])) / (2 * 1.959963984540054) for k in ("G", "mu")])
+    c = rec["corr_G_mu"]
+    cov = np.array([[1.0, c], [c, 1.0]]) * np.outer(sd, sd)
+    d = np.log([truth["G"] / rec["values"]["G"], truth["mu"] / rec["values"]["mu"]])
+    return bool(d @ np.linalg.solve(cov, d) <= chi2_2_95)
+
+
 def seeds(n=20, G=185.0, mu=31.0):
     path = os.path.join(HERE, "results", "recovery_seeds.json")
     records = _load(path)
@@ -95,7 +105,10 @@ def seeds(n=20, G=185.0, mu=31.0):
         print(json.dumps(rec), flush=True)
         start.update({k: res.values[k] for k in ("G", "mu")})
     ok = sum(r["within_3pct"] and r["truth_in_ci95"] for r in records)
-    print(json.dumps({"seeds": len(records), "within_3pct_and_truth_in_ci95": ok}), flush=True)
+    per = {k: sum(r["ci95"][k][0] <= v <= r["ci95"][k][1] for r in records) for k, v in (("G", G), ("mu", mu))}
+    print(json.dumps({"seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
+                      "within_3pct_and_truth_in_ci95": ok, "truth_in_ci95_per_parameter": per,
+                      "truth_in_joint_95_region": sum(_in_joint_region(r, {"G": G, "mu": mu}) for r in records)}), flush=True)
     # The discretisation bias: the same fit to the noise-free finer-mesh curve.
     bias_path = os.path.join(HERE, "results", "recovery_bias.json")
     if not os.path.exists(bias_path):
