@@ -13,6 +13,7 @@ itself, and where the structure sits (the diagnosis issue's first stage).
 
 import dataclasses
 import math
+import statistics
 
 import numpy as np
 
@@ -132,12 +133,4 @@ def summarise(r, depth=None, *, alpha=0.01) -> ResidualSummary:
 
 
 def _normal_quantile(p: float) -> float:
-    """Inverse of the standard normal CDF by bisection on erfc (enough for test levels)."""
-    lo, hi = -10.0, 10.0
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if 0.5 * math.erfc(-mid / math.sqrt(2.0)) < p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    return statistics.NormalDist().inv_cdf(p)
