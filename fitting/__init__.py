@@ -10,6 +10,6 @@
 """
 
 from .data import ForceCurve, load_afm, load_csv, preprocess, validate, write_csv
-from .fit import FitResult, Profile, fit_gradient, fit_least_squares, fit_multistart, joint_residuals, profile
+from .fit import CompiledResiduals, FitResult, Profile, fit_gradient, fit_least_squares, fit_multistart, joint_residuals, profile
 
-__all__ = ["FitResult", "ForceCurve", "Profile", "fit_gradient", "fit_least_squares", "fit_multistart", "joint_residuals", "profile", "load_afm", "load_csv", "preprocess", "validate", "write_csv"]
+__all__ = ["CompiledResiduals", "FitResult", "ForceCurve", "Profile", "fit_gradient", "fit_least_squares", "fit_multistart", "joint_residuals", "profile", "load_afm", "load_csv", "preprocess", "validate", "write_csv"]

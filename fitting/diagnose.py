@@ -2,8 +2,9 @@
 or structure, try the effects the model lacks, add the one that explains the residual, repeat.
 
 Candidates are extensions of the jaxcell model (``fitting.model``): material ones (a parallel
-spring, a second relaxation mode) and instrument ones (contact-point offset, force baseline
-offset and tilt, viscous drag on the probe). Each is scored by the Bayesian information
+spring, a strain-stiffening Gent network, a second relaxation mode, a stiff nucleus, cortical
+tension that rises with the surface dilation) and instrument ones (contact-point offset, force
+baseline offset and tilt, viscous drag on the probe, probe compliance). Each is scored by the Bayesian information
 criterion and by a block cross-validation error: the curve is cut into ``folds`` contiguous
 blocks, and each block is predicted from a fit to the others (one Gauss-Newton step from the
 full fit, which is exact for a linear model and close for a converged nonlinear one). An effect
@@ -15,23 +16,38 @@ it sits. The diagnosis never sees a label: only the data decide.
 
 import dataclasses
 
+import jax
 import numpy as np
 
 from jaxcell import ParameterError
 
 from .data import ForceCurve
-from .fit import FitResult, fit_least_squares, joint_residuals
-from .model import EXTENSIONS, INSTRUMENT, IndentationModel
+from .fit import CompiledResiduals, FitResult, fit_least_squares, joint_residuals
+from .model import EXTENSIONS, INSTRUMENT, IndentationModel, extension_start
 from .residuals import summarise
 
-#: candidate effect -> (material extension or None, its free parameters)
+#: candidate effect -> (model extension or None for an instrument effect, its free parameters)
 CANDIDATES = {
     "long_term_modulus": ("long_term_modulus", ("G_inf",)),
+    "strain_stiffening": ("strain_stiffening", ("G_inf", "stiffening")),
     "second_relaxation_mode": ("second_mode", ("G_2", "mu_2")),
+    "stiff_nucleus": ("nucleus", ("nucleus_ratio",)),
+    "area_dilation_tension": ("area_dilation", ("area_modulus",)),
     "contact_offset": (None, ("contact_offset",)),
     "force_baseline": (None, ("force_offset", "force_tilt")),
     "probe_drag": (None, ("drag",)),
+    "probe_compliance": (None, ("compliance",)),
 }
+
+#: Values at which an extension is absent (the superset model then equals the base model):
+#: a second mode of negligible modulus (1e-9 G) is used for "absent".
+_ABSENT = {"G_inf": 0.0, "stiffening": 0.0, "nucleus_ratio": 1.0, "area_modulus": 0.0}
+_TINY = 1e-9
+
+#: Bounds of the extension parameters when free: moduli and viscosities within 1e-3 ... 1e3
+#: of their starting reference, 1/J_m in (1e-3, 10), the nucleus 0.1 to 100 times the
+#: cytoplasm, K_A in (1e-2, 1e4) pN/um; instrument parameters unbounded.
+_BOUNDS = {"stiffening": (1e-3, 10.0), "nucleus_ratio": (0.1, 100.0), "area_modulus": (1e-2, 1e4)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +57,7 @@ class Candidate:
     bic: float
     cv_rmse: float
     error: str = ""
+    fully_fitted: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +67,7 @@ class Diagnosis:
     added: tuple
     rounds: tuple  # per round: (summary of the residual, tuple of Candidates)
     statement: str
+    mesh_correction: np.ndarray | None = None  # finer minus fit mesh (scaled residual units) at the base fit
 
     def to_json(self, scale: float = 1.0) -> dict:
         def fit_json(f):
@@ -58,13 +76,18 @@ class Diagnosis:
         rounds = []
         for summary, cands in self.rounds:
             rounds.append({"residual": summary.to_json(), "candidates": [
-                {"name": c.name, "bic": c.bic, "cv_rmse_pN": c.cv_rmse, "rmse_pN": c.fit.rmse if c.fit else None, "error": c.error}
+                {"name": c.name, "bic": c.bic, "cv_rmse_pN": c.cv_rmse, "rmse_pN": c.fit.rmse if c.fit else None,
+                 "fully_fitted": c.fully_fitted, "error": c.error}
                 for c in cands]})
-        last = [c for _, cands in self.rounds for c in cands]
+        first = self.rounds[0][1] if self.rounds else ()
+        base_bic = bic(self.before)
         return {
             "before": fit_json(self.before), "after": fit_json(self.after), "added": list(self.added),
-            "candidates": [{"name": c.name, "score_bic": c.bic, "cv_rmse_pN": c.cv_rmse} for c in last],
+            "candidates": [
+                {"name": c.name, "score_bic": c.bic, "delta_bic": c.bic - base_bic, "cv_rmse_pN": c.cv_rmse, "fully_fitted": c.fully_fitted,
+                 "error": c.error} for c in first],
             "rounds": rounds, "statement": self.statement,
+            "mesh_correction_max": None if self.mesh_correction is None else float(np.max(np.abs(self.mesh_correction))),
         }
 
 
@@ -89,38 +112,102 @@ def cv_rmse(res: FitResult, folds: int = 4) -> float:
     return float(np.sqrt(np.mean(e * e)))
 
 
+def superset_model(model: IndentationModel) -> IndentationModel:
+    """``model`` with every extension that applies to it (the nucleus needs a cell)."""
+    exts = [e for e in EXTENSIONS if not (e == "nucleus" and model.layer_thickness is not None)]
+    return dataclasses.replace(model, extensions=tuple(exts))
+
+
+def _absent(values: dict) -> dict:
+    out = {**values, **{k: v for k, v in _ABSENT.items() if k in values}}
+    out.update(G_2=_TINY * values["G"], mu_2=_TINY * values["mu"])
+    out.update({k: 0.0 for k in INSTRUMENT})
+    return out
+
+
 def diagnose(
     curves, *, model: IndentationModel | None = None, values: dict | None = None, free=("G", "mu"), candidates=None,
     folds: int = 4, alpha: float = 0.01, bic_threshold: float = 10.0, max_effects: int = 3, noise=None, max_steps: int = 40,
+    screen_steps: int = 3, full_fits: int = 3, mesh_correction: bool = True, progress=None,
 ) -> Diagnosis:
-    """Diagnose one or many force ``curves`` (fitted jointly, each scaled by its noise level)."""
+    """Diagnose one or many force ``curves`` (fitted jointly, each scaled by its ``noise``).
+
+    All fits run on one superset model (``superset_model``), with the effects not under test
+    held at their absent values, so the simulation is compiled once. Each round screens every
+    candidate with ``screen_steps`` Levenberg-Marquardt steps from the current fit, fits the
+    ``full_fits`` best (by BIC) to convergence, and adds the best of those if it lowers the BIC
+    by more than ``bic_threshold`` and the block cross-validation error too.
+
+    With ``mesh_correction`` the discretisation error is taken out first, so that it is not
+    mistaken for a missing effect: after the base fit, the difference between the model one
+    mesh level finer (``IndentationModel.refined``) and the fit's mesh, at the fitted values,
+    is added to the simulated forces of every later fit (a defect correction, first order in
+    the parameter change), and the base model is refitted with it."""
     curves = [curves] if isinstance(curves, ForceCurve) else list(curves)
     if not curves:
         raise ParameterError("diagnose needs at least one force curve")
     model = IndentationModel() if model is None else model
-    candidates = dict(CANDIDATES if candidates is None else {k: CANDIDATES[k] for k in candidates})
-    values = {**model.defaults(), **(values or {})}
+    if model.extensions:
+        raise ParameterError(f"diagnose starts from the base model; got extensions {list(model.extensions)}")
+    unknown = sorted(set(candidates or ()) - set(CANDIDATES))
+    if unknown:
+        raise ParameterError(f"unknown candidate(s) {unknown}; expected some of {sorted(CANDIDATES)}")
+    names = list(CANDIDATES if candidates is None else candidates)
+    if model.model != "maxwell":
+        names = [n for n in names if CANDIDATES[n][0] is None]  # material extensions are of the Maxwell cell
+    if model.layer_thickness is not None:
+        names = [n for n in names if n != "stiff_nucleus"]
+    superset = superset_model(model) if model.model == "maxwell" else model
+    defaults = _absent(superset.defaults()) if model.model == "maxwell" else superset.defaults()
+    values = {**defaults, **(values or {})}
     depth = np.concatenate([c.depth_um for c in curves])
     scales = list(noise) if noise is not None else [1.0] * len(curves)
+    fns = [superset.residuals(c, values) for c in curves]
+    m = sum(len(c) for c in curves)
+    residual = CompiledResiduals(joint_residuals(*fns, scales=scales) if len(fns) > 1 else fns[0], values, offset=np.zeros(m))
+    say = progress or (lambda msg: None)
 
-    def fit(extensions, free_names, start):
-        m = dataclasses.replace(model, extensions=tuple(extensions))
-        start = {**dataclasses.replace(model, extensions=()).defaults(), **start}
-        for ext in extensions:  # a new extension starts relative to the current fit
-            for name, (ref, factor) in EXTENSIONS[ext].items():
-                start.setdefault(name, factor * start[ref])
-        fns = [m.residuals(c, start) for c in curves]
-        residual = joint_residuals(*fns, scales=scales) if len(fns) > 1 else fns[0]
+    def fit(free_names, start, steps):
         bounds = {n: (None, None) for n in free_names if n in INSTRUMENT}
-        for ext in extensions:  # extension moduli and viscosities within 1e-3 ... 1e3 of their reference
-            for name, (ref, _) in EXTENSIONS[ext].items():
-                bounds[name] = (1e-3 * start[ref], 1e3 * start[ref])
-        return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=max_steps)
+        for n in free_names:
+            if n in _BOUNDS:
+                bounds[n] = _BOUNDS[n]
+            elif n in ("G_inf", "G_2"):
+                bounds[n] = (1e-3 * start["G"], 1e3 * start["G"])
+            elif n == "mu_2":
+                bounds[n] = (1e-3 * start["mu"], 1e4 * start["mu"])
+        return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=steps)
 
-    extensions, free_now = [], list(free)
-    current = fit(extensions, free_now, values)
+    def candidate_start(name, current_values):
+        ext, params = CANDIDATES[name]
+        start = dict(current_values)
+        if ext:
+            for k, v in extension_start(ext, current_values).items():
+                if k in params and k not in free_now:
+                    start[k] = v
+        return start
+
+    free_now = list(free)
+    current = fit(free_now, values, max_steps)
     if not current.converged:
         raise ParameterError(f"diagnose: the base model's fit did not converge: {current.message}")
+    say(f"base model: RMSE {current.rmse:.4g}")
+    correction = None
+    if mesh_correction:
+        base_values = {k: current.values[k] for k in model.defaults()}
+        delta = []
+        for c, s in zip(curves, scales):
+            coarse = np.asarray(jax.jit(model.simulator(c, base_values))(base_values))
+            fine_model = model.refined(c)
+            fine = np.asarray(jax.jit(fine_model.simulator(c, base_values))(base_values))
+            delta.append((fine - coarse) / s)
+        correction = np.concatenate(delta)
+        # simulated + correction - measured: the offset subtracted from the residual is -correction
+        residual = residual.with_offset(-correction)
+        current = fit(free_now, current.values, max_steps)
+        if not current.converged:
+            raise ParameterError(f"diagnose: the mesh-corrected base fit did not converge: {current.message}")
+        say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}): base model RMSE {current.rmse:.4g}")
     before, added, rounds = current, [], []
     while True:
         summary = summarise(current.residuals, depth, alpha=alpha)
@@ -128,33 +215,44 @@ def diagnose(
             rounds.append((summary, ()))
             break
         scored = []
-        for name, (ext, params) in candidates.items():
-            if name in added:
+        for name in names:
+            params = [p for p in CANDIDATES[name][1] if p not in free_now]
+            if name in added or not params:
                 continue
-            ext_list = extensions + ([ext] if ext else [])
             try:
-                res = fit(ext_list, free_now + list(params), {**current.values})
+                res = fit(free_now + params, candidate_start(name, current.values), screen_steps)
             except Exception as exc:  # a candidate the simulation cannot run is scored out
-                scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0]))
+                scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0], False))
                 continue
+            finite = np.isfinite(res.cost)
+            scored.append(Candidate(name, res, bic(res) if finite else np.inf, cv_rmse(res, folds) if finite else np.inf,
+                                    "" if finite else res.message, False))
+            say(f"  screened {name}: BIC {scored[-1].bic - bic(current):+.4g}")
+        order = sorted(range(len(scored)), key=lambda i: scored[i].bic)
+        for i in order[:full_fits]:
+            c = scored[i]
+            if not np.isfinite(c.bic):
+                continue
+            params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
+            res = fit(free_now + params, c.fit.values, max_steps)
             if not res.converged:
-                scored.append(Candidate(name, res, np.inf, np.inf, res.message))
-                continue
-            scored.append(Candidate(name, res, bic(res), cv_rmse(res, folds)))
+                scored[i] = Candidate(c.name, res, np.inf, np.inf, res.message, True)
+            else:
+                scored[i] = Candidate(c.name, res, bic(res), cv_rmse(res, folds), "", True)
+            say(f"  fitted {c.name}: BIC {scored[i].bic - bic(current):+.4g}, RMSE {res.rmse:.4g}")
         rounds.append((summary, tuple(scored)))
-        best = min(scored, key=lambda c: c.bic) if scored else None
+        full = [c for c in scored if c.fully_fitted and np.isfinite(c.bic)]
+        best = min(full, key=lambda c: c.bic) if full else None
         if best is None or not (best.bic < bic(current) - bic_threshold and best.cv_rmse < cv_rmse(current, folds)):
             break
         added.append(best.name)
-        ext, params = candidates[best.name]
-        if ext:
-            extensions.append(ext)
-        free_now += list(params)
+        free_now += [p for p in CANDIDATES[best.name][1] if p not in free_now]
         current = best.fit
+        say(f"added {best.name}: RMSE {current.rmse:.4g}")
     final = summarise(current.residuals, depth, alpha=alpha)
     if not added:
         statement = ("the residual is noise and no candidate improves the fit: the base model is kept" if not final.structured
                      else "the residual has structure that no candidate explains: none is added")
     else:
         statement = f"added {', '.join(added)}; the residual is {'still structured' if final.structured else 'now noise'}"
-    return Diagnosis(before, current, tuple(added), tuple(rounds), statement)
+    return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction)

@@ -5,7 +5,8 @@ errors, 95% intervals and correlations; loss profiles; gradient-based minimisati
 
 ``residuals(values) -> (m,)`` is any differentiable function of a dict of parameter values
 (e.g. simulated minus measured forces, pN); forward-mode Jacobians go through the implicit
-time loop of jaxcell (``adjoint="forward"``). Several curves are fitted together by
+time loop of jaxcell (``adjoint="forward"``). Wrapped in ``CompiledResiduals`` it is compiled
+once for all fits that share its parameters. Several curves are fitted together by
 concatenating their residuals (``joint_residuals``).
 """
 
@@ -137,6 +138,57 @@ def joint_residuals(*functions, scales=None):
     return lambda values: jnp.concatenate([jnp.ravel(f(values)) / s for f, s in zip(functions, scales)])
 
 
+class CompiledResiduals:
+    """``residuals(values)`` compiled once over the full dict of parameter ``values`` (its keys
+    and array shapes fixed), so that fits with different free parameters, bounds or ties share
+    one compiled simulation and one compiled forward-mode Jacobian per number of free
+    parameters (a diagnosis fits many such variants). Values not given are taken from
+    ``values``."""
+
+    def __init__(self, fn, values: dict, offset=None):
+        self.values = {k: jnp.asarray(v, dtype=float) for k, v in values.items()}
+        flat = lambda v: jnp.ravel(fn(v))  # noqa: E731
+        self._f = jax.jit(lambda v, off: flat(v) - off)
+        self._jvp = jax.jit(lambda v, dirs: jax.vmap(lambda t: jax.jvp(flat, (v,), (t,))[1])(dirs))
+        self.offset = 0.0 if offset is None else offset
+
+    def with_offset(self, offset) -> "CompiledResiduals":
+        """The same compiled residuals minus a fixed ``offset`` (m,) (e.g. a mesh correction:
+        the difference a finer mesh makes), without recompiling."""
+        out = object.__new__(CompiledResiduals)
+        out.values, out._f, out._jvp, out.offset = self.values, self._f, self._jvp, offset
+        return out
+
+    def full(self, values: dict) -> dict:
+        unknown = sorted(set(values) - set(self.values))
+        if unknown:
+            raise ParameterError(f"unknown parameter(s) {unknown}; the compiled residuals have {sorted(self.values)}")
+        return {k: jnp.asarray(values.get(k, v), dtype=float) for k, v in self.values.items()}
+
+    def __call__(self, values: dict):
+        return self._f(self.full(values), jnp.asarray(self.offset, dtype=float))
+
+    def directional(self, values: dict, directions: dict):
+        """(k, m) derivatives of the residuals along ``directions`` (name -> (k,) tangents)."""
+        k = len(next(iter(directions.values())))
+        dirs = {n: jnp.asarray(directions.get(n, np.zeros(k)), dtype=float) for n in self.values}
+        return self._jvp(self.full(values), dirs)
+
+
+def _compiled_functions(residuals: CompiledResiduals, coords):
+    def f(theta):
+        return residuals(coords.unpack(jnp.asarray(theta)))
+
+    def jac(theta):
+        theta = jnp.asarray(theta)
+        k = theta.size
+        tangents = [jax.jvp(coords.unpack, (theta,), (jnp.eye(k)[i],))[1] for i in range(k)]
+        directions = {n: jnp.stack([jnp.asarray(t[n], dtype=float) for t in tangents]) for n in tangents[0]}
+        return residuals.directional(coords.unpack(theta), directions).T
+
+    return f, jac
+
+
 def fit_least_squares(
     residuals, initial: dict, free, *, tied=None, bounds=None, method="lm", rtol=1e-8, atol=1e-8, max_steps=100, throw=True
 ) -> FitResult:
@@ -151,8 +203,13 @@ def fit_least_squares(
     returned with ``converged=False`` and a message instead of raising.
     """
     coords = _Coordinates(initial, free, tied, bounds)
-    f = jax.jit(lambda th: jnp.ravel(residuals(coords.unpack(th))))
-    jac = jax.jit(jax.jacfwd(lambda th: jnp.ravel(residuals(coords.unpack(th)))))
+    if isinstance(residuals, CompiledResiduals):
+        if method != "lm":
+            raise ParameterError(f"method = {method!r}: CompiledResiduals are fitted by the host loop, method='lm'")
+        f, jac = _compiled_functions(residuals, coords)
+    else:
+        f = jax.jit(lambda th: jnp.ravel(residuals(coords.unpack(th))))
+        jac = jax.jit(jax.jacfwd(lambda th: jnp.ravel(residuals(coords.unpack(th)))))
     theta0 = coords.theta(initial)
     if method == "lm":
         theta, r, J, iterations, converged, message = _levenberg_marquardt(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps)

@@ -14,7 +14,9 @@ import numpy as np
 from jaxcell import ParameterError
 from jaxcell.contact import AbstractObstacle
 from jaxcell.materials import maxwell, newtonian, prony, standard_solid
-from jaxcell.problems.indentation import flat_punch, indent, indentation_problem, layer_indentation_problem, with_cell_radius
+from jaxcell.problems.indentation import (
+    flat_punch, indent, indentation_problem, layer_indentation_problem, nucleus_fraction, with_cell_radius, with_nucleus,
+)
 from jaxcell.problems.transient import LoadProgram, StepController
 from jaxcell.solvers import RESULTS
 
@@ -31,34 +33,59 @@ PARAMETERS = {
 #: Instrument effects, any model (all zero by default; may be negative, fit them unbounded):
 #: the true contact lies ``contact_offset`` (um) before the detected one; the force carries a
 #: residual baseline ``force_offset`` (pN) + ``force_tilt`` (pN/um) x depth; the probe feels a
-#: viscous drag ``drag`` (pN s/um) x its speed.
-INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "drag": 0.0}
+#: viscous drag ``drag`` (pN s/um) x its speed; the probe (or the cantilever, if its spring
+#: constant is off) gives way by ``compliance`` (um/pN) x the measured force, so the cell is
+#: indented by the measured depth minus that.
+INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "drag": 0.0, "compliance": 0.0}
 
 
-#: Material extensions of the Maxwell cell (the diagnosis candidates), their parameters and
-#: starting values relative to (G, mu): a parallel spring (long-term modulus G_inf, Pa) and a
-#: second relaxation mode (G_2 Pa, mu_2 Pa s; a Prony series of two terms).
+#: Extensions of the Maxwell cell (the diagnosis candidates), each a real change of the jaxcell
+#: model, with its parameters and their starting values, (reference parameter, factor) or
+#: (None, absolute value):
+#: - ``long_term_modulus``: a parallel spring G_inf (Pa), a standard solid;
+#: - ``second_mode``: a second relaxation mode (G_2 Pa, mu_2 Pa s), a Prony series of two terms;
+#: - ``strain_stiffening``: the parallel spring a Gent network (G_inf Pa, ``stiffening`` 1/J_m);
+#: - ``nucleus``: a concentric nucleus (0.6 x the cell radius, a fifth of its volume)
+#:   ``nucleus_ratio`` times as stiff and as viscous as the cytoplasm;
+#: - ``area_dilation``: cortical tension that rises with the local surface dilation,
+#:   gamma + ``area_modulus`` (pN/um) x (a/a_0 - 1).
 EXTENSIONS = {
     "long_term_modulus": {"G_inf": ("G", 0.1)},
-    "second_mode": {"G_2": ("G", 0.5), "mu_2": ("mu", 10.0)},
+    "second_mode": {"G_2": ("G", 0.2), "mu_2": ("mu", 2.0)},
+    "strain_stiffening": {"G_inf": ("G", 0.1), "stiffening": (None, 1.0)},
+    "nucleus": {"nucleus_ratio": (None, 2.0)},
+    "area_dilation": {"area_modulus": (None, 30.0)},
 }
+
+NUCLEUS_RADIUS_FRACTION = 0.6
+
+
+def extension_start(extension: str, values: dict) -> dict:
+    """Starting values of the parameters of ``extension`` relative to ``values``."""
+    if extension not in EXTENSIONS:
+        raise ParameterError(f"extension = {extension!r}; expected one of {sorted(EXTENSIONS)}")
+    return {name: factor * (1.0 if ref is None else values[ref]) for name, (ref, factor) in EXTENSIONS[extension].items()}
+
+
+def _check_extensions(model: str, extensions) -> None:
+    unknown = sorted(set(extensions) - set(EXTENSIONS))
+    if unknown or (extensions and model != "maxwell"):
+        raise ParameterError(f"extensions = {list(extensions)}: expected some of {sorted(EXTENSIONS)}, on the maxwell model")
 
 
 def material(model: str, values: dict, *, scheme: str = "exponential", finite_strain: bool = True, extensions=()):
     """The jaxcell material of ``model`` at parameter ``values`` (may be traced), with the
-    Maxwell ``extensions`` (keys of ``EXTENSIONS``)."""
-    if model == "maxwell" and extensions:
-        unknown = sorted(set(extensions) - set(EXTENSIONS))
-        if unknown:
-            raise ParameterError(f"unknown extension(s) {unknown}; expected some of {sorted(EXTENSIONS)}")
-        G_inf = values["G_inf"] if "long_term_modulus" in extensions else 0.0
+    Maxwell ``extensions`` that change the material (keys of ``EXTENSIONS``)."""
+    _check_extensions(model, extensions)
+    if model == "maxwell" and set(extensions) & {"long_term_modulus", "second_mode", "strain_stiffening"}:
+        spring = {"long_term_modulus", "strain_stiffening"} & set(extensions)
+        G_inf = values["G_inf"] if spring else 0.0
+        stiffening = values["stiffening"] if "strain_stiffening" in extensions else 0.0
         moduli, viscosities = [values["G"]], [values["mu"]]
         if "second_mode" in extensions:
             moduli.append(values["G_2"])
             viscosities.append(values["mu_2"])
-        return prony(G_inf, jnp.stack(moduli), jnp.stack(viscosities), scheme=scheme, finite_strain=finite_strain)
-    if extensions:
-        raise ParameterError(f"extensions {list(extensions)} apply to the maxwell model, not {model}")
+        return prony(G_inf, jnp.stack(moduli), jnp.stack(viscosities), scheme=scheme, finite_strain=finite_strain, stiffening=stiffening)
     if model == "maxwell":
         return maxwell(values["G"], values["mu"], scheme=scheme, finite_strain=finite_strain)
     if model == "standard-solid":
@@ -90,16 +117,30 @@ class IndentationModel:
     def __post_init__(self):
         if self.model not in PARAMETERS:
             raise ParameterError(f"model = {self.model!r}; expected one of {sorted(PARAMETERS)}")
-        unknown = sorted(set(self.extensions) - set(EXTENSIONS))
-        if unknown or (self.extensions and self.model != "maxwell"):
-            raise ParameterError(f"extensions = {list(self.extensions)}: expected some of {sorted(EXTENSIONS)}, on the maxwell model")
+        _check_extensions(self.model, self.extensions)
+        if "nucleus" in self.extensions and self.layer_thickness is not None:
+            raise ParameterError("extension 'nucleus' needs a cell; a layer (layer_thickness) has none")
 
     def defaults(self) -> dict:
         out = {**PARAMETERS[self.model], **INSTRUMENT}
         for ext in self.extensions:
-            for name, (ref, factor) in EXTENSIONS[ext].items():
-                out[name] = factor * out[ref]
+            out = {**extension_start(ext, out), **out}
         return out
+
+    def refined(self, curve: ForceCurve) -> "IndentationModel":
+        """The same model one mesh level finer (a cell: refinement + 1; a layer: half the
+        element size under the probe) with half the probe step, for mesh corrections."""
+        if self.layer_thickness is None:
+            return dataclasses.replace(self, refinement=self.refinement + 1, max_depth_step=0.5 * self.max_depth_step)
+        return dataclasses.replace(self, fine_size=0.5 * self._layer_fine_size(curve), max_depth_step=0.5 * self.max_depth_step)
+
+    def _layer_extent(self, curve: ForceCurve) -> float:
+        probe = flat_punch() if self.probe is None else self.probe
+        depth = float(np.max(curve.depth_um))
+        return 1.5 * (float(np.sqrt(2.0 * float(getattr(probe, "radius", depth)) * depth)) + depth)
+
+    def _layer_fine_size(self, curve: ForceCurve) -> float:
+        return self._layer_extent(curve) / 8.0 if self.fine_size is None else self.fine_size
 
     def simulator(self, curve: ForceCurve, values: dict):
         """``simulate(values) -> force (pN)`` at the curve's times, for parameters near
@@ -113,10 +154,8 @@ class IndentationModel:
         mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain, extensions=ext)
         layer = self.layer_thickness is not None
         if layer:
-            depth = float(np.max(curve.depth_um))
-            contact = float(np.sqrt(2.0 * float(getattr(probe, "radius", depth)) * depth)) + depth
             base = layer_indentation_problem(
-                mat, thickness=self.layer_thickness, probe=probe, fine_extent=1.5 * contact, fine_size=self.fine_size,
+                mat, thickness=self.layer_thickness, probe=probe, fine_extent=self._layer_extent(curve), fine_size=self._layer_fine_size(curve),
                 contact_smoothing=self.contact_smoothing, tension=values["gamma"],
             )
         else:
@@ -128,6 +167,8 @@ class IndentationModel:
         measured_depth = jnp.asarray(curve.depth_um)
         # probe speed at each point: the slope of the program segment that ends there
         speed = jnp.asarray(np.gradient(curve.depth_um, curve.time_s))
+        measured_force = jnp.asarray(curve.force_pN)
+        nucleus = None if layer or "nucleus" not in ext else nucleus_fraction(base, NUCLEUS_RADIUS_FRACTION)
         controller = StepController(adaptive=False)
         model, scheme, fs, step, adjoint = self.model, self.scheme, self.finite_strain, self.max_depth_step, self.adjoint
         n_steps = int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 16
@@ -136,8 +177,13 @@ class IndentationModel:
             v = {**values, **v}
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
             problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs, extensions=ext), v["gamma"]))
+            if "area_dilation" in ext:
+                problem = eqx.tree_at(lambda p: p.area_modulus, problem, jnp.asarray(v["area_modulus"], dtype=float))
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
-            program = LoadProgram(times, jnp.maximum(measured_depth + v["contact_offset"], 0.0))
+            if "nucleus" in ext:
+                setup = with_nucleus(setup, v["nucleus_ratio"], fraction=nucleus)
+            depth = measured_depth + v["contact_offset"] - v["compliance"] * measured_force
+            program = LoadProgram(times, jnp.maximum(depth, 0.0))
             res = indent(
                 setup, program, times, controller=controller, dt0=1.0, adjoint=adjoint, max_steps=n_steps, max_depth_step=step,
                 throw=False,

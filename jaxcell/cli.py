@@ -342,7 +342,8 @@ def _cmd_diagnose(args) -> int:
     curves = [c for c, _ in loaded]
     model, values, free, probe_info = _fit_setup(args, curves[0])
     noise = [p.noise_pN if p is not None else 1.0 for _, p in loaded] if len(curves) > 1 else None
-    d = diagnose(curves, model=model, values=values, free=free, noise=noise)
+    progress = (lambda msg: print(msg, file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
+    d = diagnose(curves, model=model, values=values, free=free, noise=noise, candidates=args.candidates, progress=progress)
     out = {"data": [os.path.basename(p) for p in args.data], "model": args.model, **probe_info,
            **d.to_json(scale=float(max(np.max(np.abs(c.force_pN)) for c in curves)))}
     if args.report:
@@ -363,6 +364,16 @@ def _cmd_diagnose(args) -> int:
         for c in out["candidates"]:
             print(f"  candidate {c['name']:>24}: BIC {c['score_bic']:.2f}, cross-validated rmse {c['cv_rmse_pN']:.4g}")
     return 0
+
+
+def _candidate_list(text):
+    from fitting.diagnose import CANDIDATES
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CANDIDATES]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"--candidates {text!r}: expected some of {', '.join(CANDIDATES)}")
+    return names
 
 
 def _plot_residuals(path, time, before, after, added):
@@ -480,6 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit_arguments(diag)
     diag.add_argument("--json", action="store_true", help="print one JSON object (before, after, added, candidates, ...)")
     diag.add_argument("--report", help="write diagnosis.json, residuals.csv and residuals.png into this folder")
+    diag.add_argument("--candidates", type=_candidate_list, default=None,
+                      help="comma-separated effects to try (default: all of fitting.diagnose.CANDIDATES)")
     diag.set_defaults(func=_cmd_diagnose)
     return parser
 

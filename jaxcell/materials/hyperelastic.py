@@ -28,6 +28,17 @@ def _isochoric_invariants(F):
     return J ** (-2.0 / 3.0) * i1, J ** (-4.0 / 3.0) * i2
 
 
+def gent_energy(G, stiffening, i1_minus_3):
+    """Gent's strain-stiffening energy (Pa), -G / (2 b) log(1 - b (I1 - 3)) with b = 1 / J_m the
+    ``stiffening`` (b = 0: neo-Hookean G/2 (I1 - 3)); the stress diverges as I1 - 3 -> J_m
+    (the chains lock; beyond, the energy is NaN and a Newton step there is rejected)."""
+    x = stiffening * i1_minus_3
+    small = jnp.abs(x) < 1e-8
+    x_safe = jnp.where(small, 0.5, x)
+    factor = jnp.where(small, 1.0 + 0.5 * x, -jnp.log1p(-x_safe) / x_safe)
+    return 0.5 * G * i1_minus_3 * factor
+
+
 class AbstractMaterial(eqx.Module):
     """A nearly or exactly incompressible hyperelastic material."""
 

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from .._validate import ParameterError, check_range
-from .hyperelastic import AbstractMaterial, bulk_compliance
+from .hyperelastic import AbstractMaterial, bulk_compliance, gent_energy
 from .tensor import EYE, ddot, det3, dev, exp_axisymmetric, inv3, log_axisymmetric
 
 SCHEMES = ("backward_euler", "exponential")
@@ -45,7 +45,8 @@ def _phi(h):
 class GeneralizedMaxwell(AbstractMaterial):
     """Long-term modulus ``G_inf`` (Pa) plus branches with compliances ``compliance`` = 1/G_i
     (1/Pa, 0 for a dashpot) and viscosities ``mu`` (Pa s). ``nu`` is the Poisson ratio of the
-    instantaneous response (0.5: exactly incompressible)."""
+    instantaneous response (0.5: exactly incompressible). ``stiffening`` b = 1/J_m >= 0 makes
+    the long-term spring a strain-stiffening Gent network (0: neo-Hookean)."""
 
     G_inf: jax.Array = eqx.field(converter=jnp.asarray)
     compliance: jax.Array = eqx.field(converter=lambda v: jnp.atleast_1d(jnp.asarray(v, dtype=float)))
@@ -53,9 +54,11 @@ class GeneralizedMaxwell(AbstractMaterial):
     nu: jax.Array = eqx.field(converter=jnp.asarray, default=0.5)
     finite_strain: bool = eqx.field(static=True, default=True)
     scheme: str = eqx.field(static=True, default="backward_euler")
+    stiffening: jax.Array = eqx.field(converter=jnp.asarray, default=0.0)
 
     def __check_init__(self):
         check_range("G_inf", self.G_inf, 0.0, float("inf"), unit="Pa")
+        check_range("stiffening (1/J_m)", self.stiffening, 0.0, float("inf"))
         check_range("compliance (1/G)", self.compliance, 0.0, float("inf"), unit="1/Pa")
         check_range("mu", self.mu, 0.0, float("inf"), low_open=True, unit="Pa s")
         check_range("nu", self.nu, -1.0, 0.5, low_open=True)
@@ -122,9 +125,10 @@ class GeneralizedMaxwell(AbstractMaterial):
     def _equilibrium_energy(self, F):
         if self.finite_strain:
             J = det3(F)
-            return 0.5 * self.G_inf * (J ** (-2.0 / 3.0) * jnp.trace(F.T @ F) - 3.0)
+            return gent_energy(self.G_inf, self.stiffening, J ** (-2.0 / 3.0) * jnp.trace(F.T @ F) - 3.0)
         E = 0.5 * (F.T @ F - EYE)
-        return self.G_inf * ddot(dev(E), dev(E))
+        # small strain: 2 |dev E|^2 is I1 - 3 to leading order
+        return gent_energy(self.G_inf, self.stiffening, 2.0 * ddot(dev(E), dev(E)))
 
     def incremental_energy(self, F, history, dt):
         """Incremental potential W(F_{n+1}; history_n, dt) (Pa); dt = 0 gives the elastic
@@ -186,8 +190,9 @@ def newtonian(mu, *, finite_strain=True, scheme="backward_euler") -> Generalized
     return GeneralizedMaxwell(0.0, 0.0, mu, 0.5, finite_strain, scheme)
 
 
-def prony(G_inf, moduli, viscosities, *, nu=0.5, finite_strain=True, scheme="backward_euler") -> GeneralizedMaxwell:
-    """Generalised Maxwell model from a Prony series: G(t) = G_inf + sum G_i exp(-t G_i / mu_i)."""
+def prony(G_inf, moduli, viscosities, *, nu=0.5, finite_strain=True, scheme="backward_euler", stiffening=0.0) -> GeneralizedMaxwell:
+    """Generalised Maxwell model from a Prony series: G(t) = G_inf + sum G_i exp(-t G_i / mu_i)
+    (small strain); ``stiffening`` = 1/J_m makes the long-term spring a Gent network."""
     moduli = jnp.atleast_1d(jnp.asarray(moduli, dtype=float))
     check_range("moduli", moduli, 0.0, float("inf"), low_open=True, unit="Pa")
-    return GeneralizedMaxwell(G_inf, 1.0 / moduli, viscosities, nu, finite_strain, scheme)
+    return GeneralizedMaxwell(G_inf, 1.0 / moduli, viscosities, nu, finite_strain, scheme, stiffening)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_positive
+from .._validate import ParameterError, check_positive, check_range
 from ..contact import AbstractObstacle, FlatPunch, Plane
 from ..materials import AbstractMaterial
 from ..mesh import half_disc
@@ -164,6 +164,36 @@ def with_probe(setup: Indentation, probe: AbstractObstacle) -> Indentation:
     placed = _touching(probe, top)
     obstacles = tuple(placed if i == setup.probe_index else o for i, o in enumerate(setup.problem.obstacles))
     return eqx.tree_at(lambda s: (s.problem.obstacles, s.probe), setup, (obstacles, placed))
+
+
+def nucleus_fraction(setup: Indentation, radius_fraction: float = 0.6, samples: int = 12) -> np.ndarray:
+    """Volume fraction (n_el,) of each element inside a concentric nucleus of radius
+    ``radius_fraction`` x the cell radius (a neutrophil's nucleus is about a fifth of its
+    volume: 0.6^3), by a ``samples`` x ``samples`` sub-grid of each element, weighted by area and radius."""
+    if setup.probe_index == 0:
+        raise ParameterError("a nucleus needs a cell (indentation_problem), not a layer")
+    check_range("radius_fraction", radius_fraction, 0.0, 1.0, low_open=True)
+    X = np.asarray(setup.problem.reference_nodes)
+    corners = X[np.asarray(setup.problem.elements)[:, :4]]  # Q9: the first four nodes are the corners
+    s = (np.arange(samples) + 0.5) / samples
+    a, b = (g.reshape(-1, 1, 1) for g in np.meshgrid(s, s, indexing="ij"))
+    X0, X1, X2, X3 = (corners[None, :, i] for i in range(4))
+    pts = (1 - a) * (1 - b) * X0 + a * (1 - b) * X1 + a * b * X2 + (1 - a) * b * X3  # (q, e, 2), bilinear map
+    da = (1 - b) * (X1 - X0) + b * (X2 - X3)
+    db = (1 - a) * (X3 - X0) + a * (X2 - X1)
+    radius = float(np.max(X[:, 1]))
+    inside = np.hypot(pts[..., 0], pts[..., 1]) < radius_fraction * radius
+    ring = np.abs(da[..., 0] * db[..., 1] - da[..., 1] * db[..., 0]) * pts[..., 0]  # area x r
+    return np.sum(inside * ring, axis=0) / np.sum(ring, axis=0)
+
+
+def with_nucleus(setup: Indentation, ratio, radius_fraction: float = 0.6, fraction=None) -> Indentation:
+    """A two-region cell: a concentric nucleus ``ratio`` times as stiff and as viscous as the
+    cytoplasm (same relaxation times; ``ratio`` may be traced), of ``radius_fraction`` x the cell
+    radius (``fraction``: precomputed ``nucleus_fraction``)."""
+    fraction = nucleus_fraction(setup, radius_fraction) if fraction is None else fraction
+    scale = 1.0 + (ratio - 1.0) * jnp.asarray(fraction)
+    return eqx.tree_at(lambda s: s.problem, setup, setup.problem.with_region_scale(scale))
 
 
 def triangle_program(depth: float = 1.5, speed: float = 5.1) -> LoadProgram:

@@ -56,6 +56,8 @@ class StaticProblem(eqx.Module):
     contact_points: int = eqx.field(static=True, default=0)  # 0: nodes; n: n Gauss points per edge
     contact_smoothing: float = eqx.field(static=True, default=0.0)  # um, see forms.penalty_energy
     suction_plane: jax.Array | None = None  # z of the pipette mouth (um); suction acts beyond it
+    area_modulus: jax.Array = eqx.field(converter=jnp.asarray, default=0.0)  # K_A, pN/um, see ``build``
+    region_scale: jax.Array | None = None  # (n_el,) factor on each element's energy, see ``with_region_scale``
 
     @classmethod
     def build(
@@ -75,6 +77,7 @@ class StaticProblem(eqx.Module):
         suction_plane=None,
         contact_points: int = 0,
         contact_smoothing: float = 0.0,
+        area_modulus=0.0,
     ) -> "StaticProblem":
         """Build from a ``Mesh``.
 
@@ -90,8 +93,12 @@ class StaticProblem(eqx.Module):
         contact_points: 0 enforces contact at the surface nodes (tributary areas); n > 0 at n
         Gauss points per edge, which also catches obstacles sharper than the node spacing
         (a pipette tip) between nodes.
+        area_modulus: K_A (pN/um), a cortical tension that rises with the local dilation of
+        the surface, gamma = tension + K_A (a/a_0 - 1): surface energy per edge
+        tension * a + K_A / 2 (a - a_0)^2 / a_0, with a_0 the edge's reference area.
         """
         check_nonnegative("tension", tension, unit="pN/um")
+        check_nonnegative("area_modulus", area_modulus, unit="pN/um")
         check_positive("penalty_factor", penalty_factor)
         obstacles = tuple(obstacles)
         travel = tuple(travel) if len(travel) else (0.0,) * len(obstacles)
@@ -163,7 +170,15 @@ class StaticProblem(eqx.Module):
             contact_points=int(contact_points),
             contact_smoothing=float(contact_smoothing),
             suction_plane=None if suction_plane is None else jnp.asarray(suction_plane, dtype=float),
+            area_modulus=jnp.asarray(area_modulus, dtype=float),
         )
+
+    def with_region_scale(self, scale) -> "StaticProblem":
+        """The same problem with each element's energy multiplied by ``scale`` (n_el,): a
+        region s times as stiff and as viscous (the same relaxation times), e.g. a nucleus.
+        Numerical constants (penalty stiffness, tolerances) are kept."""
+        scale = jnp.broadcast_to(jnp.asarray(scale, dtype=float), (self.elements.shape[0],))
+        return eqx.tree_at(lambda p: p.region_scale, self, scale, is_leaf=lambda v: v is None)
 
     # -- sizes and unpacking -------------------------------------------------------------
     @property
@@ -196,7 +211,8 @@ class StaticProblem(eqx.Module):
 
     # -- energies -------------------------------------------------------------------------
     def _edge_energy(self, x_b, X_b, load, suction=0.0):
-        e = self.tension * forms.edge_area(x_b)
+        a, a0 = forms.edge_area(x_b), forms.edge_area(X_b)
+        e = self.tension * a + 0.5 * self.area_modulus * (a - a0) ** 2 / jnp.maximum(a0, 1e-300)
         if self.suction_plane is not None:
             # Suction dp pulls on the surface beyond the mouth plane: potential -dp * V_inside.
             e = e - suction * forms.edge_volume_beyond(x_b, self.suction_plane)
@@ -229,6 +245,8 @@ class StaticProblem(eqx.Module):
         vol = jax.vmap(forms.element_lagrangian, in_axes=(0, 0, None, 0, None))(
             z_e, X[self.elements], self.material, history, dt
         )
+        if self.region_scale is not None:
+            vol = vol * self.region_scale
         surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None, None))(
             pos[self.surface_edges], X[self.surface_edges], load, suction
         )
@@ -270,6 +288,8 @@ class StaticProblem(eqx.Module):
         k_e = jax.vmap(forms.element_tangent, in_axes=(0, 0, None, 0, None))(
             z_e, X[self.elements], self.material, history, dt
         )
+        if self.region_scale is not None:
+            k_e = k_e * self.region_scale[:, None, None]
         z_b = pos[self.surface_edges].reshape(-1, 6)
         k_b = jax.vmap(jax.jacfwd(jax.jacfwd(edge)))(z_b, X[self.surface_edges])
         values = self.pattern.assemble(k_e, k_b)

@@ -1,0 +1,107 @@
+"""The diagnosis acceptance (issue 6): curves simulated with one hidden effect on a finer mesh
+than the fit, with noise, are diagnosed without a label; and curves with no missing effect.
+
+    python benchmarks/studies/diagnosis.py [CASE ...]     # default: every case, in order
+
+Data: refinement ``DATA_REF`` (4) with probe steps of 0.02 um; the fit and the diagnosis use
+refinement ``FIT_REF`` (2) with 0.04 um, mesh-corrected from refinement 3 (exponential update, thesis flat punch, one cycle to
+``DEPTH`` um at 5.1 um/s, gamma 31, ``POINTS`` points, Gaussian noise of 1% of the peak).
+A case is correct when the first added effect is the hidden one (none for ``none``) and
+the final RMSE is within 30% of the noise level. Results go to
+``benchmarks/studies/results/diagnosis.json`` after every case (atomically); finished
+cases are not recomputed.
+"""
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from fitting import ForceCurve
+from fitting.diagnose import diagnose
+from fitting.model import IndentationModel
+from jaxcell._config import enable_compilation_cache
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from recovery import _load, _save  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = os.path.join(HERE, "results", "diagnosis.json")
+DEPTH, SPEED, POINTS, NOISE = 1.5, 5.1, 30, 0.01
+DATA_REF, FIT_REF = int(os.environ.get("DIAG_DATA_REF", 4)), int(os.environ.get("DIAG_FIT_REF", 2))
+TRUTH = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
+
+#: hidden effect -> (model extension or None, its true values)
+CASES = {
+    "none": (None, {}),
+    "force_baseline": (None, {"force_offset": 12.0, "force_tilt": -20.0}),
+    "long_term_modulus": ("long_term_modulus", {"G_inf": 40.0}),
+    "second_relaxation_mode": ("second_mode", {"G_2": 60.0, "mu_2": 60.0}),
+    "strain_stiffening": ("strain_stiffening", {"G_inf": 20.0, "stiffening": 3.0}),
+    "probe_compliance": (None, {"compliance": 2e-4}),
+    "contact_offset": (None, {"contact_offset": 0.05}),
+    "stiff_nucleus": ("nucleus", {"nucleus_ratio": 4.0}),
+    "area_dilation_tension": ("area_dilation", {"area_modulus": 500.0}),
+    "probe_drag": (None, {"drag": 10.0}),
+}
+
+
+def _template():
+    t = np.linspace(0.0, 2.0 * DEPTH / SPEED, POINTS)
+    depth = DEPTH - np.abs(SPEED * t - DEPTH)
+    return ForceCurve(t, depth, np.zeros_like(t), {"probe": "flat", "speed_um_per_s": SPEED})
+
+
+def synthetic(case: str, seed: int = 0) -> tuple[ForceCurve, float]:
+    """The noisy curve of ``case`` and its noise level (pN). Probe compliance is simulated
+    by fixed-point iteration on the force (the cell sees the depth minus c x force)."""
+    ext, truth = CASES[case]
+    model = IndentationModel(refinement=DATA_REF, max_depth_step=0.02, extensions=(ext,) if ext else ())
+    template = _template()
+    values = {**model.defaults(), **TRUTH, **truth}
+    force = np.zeros_like(template.time_s)
+    for _ in range(6 if "compliance" in truth else 1):
+        curve = ForceCurve(template.time_s, template.depth_um, force)
+        force = np.asarray(model.simulator(curve, values)(values))
+    sigma = NOISE * float(np.max(force))
+    noisy = force + sigma * np.random.default_rng(seed).standard_normal(force.size)
+    return ForceCurve(template.time_s, template.depth_um, noisy), sigma
+
+
+def run(case: str) -> dict:
+    curve, sigma = synthetic(case)
+    t0 = time.time()
+    d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0},
+                 progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
+    out = d.to_json()
+    expected = [] if case == "none" else [case]
+    return {
+        "case": case, "truth": CASES[case][1], "noise_pN": sigma, "added": list(d.added), "statement": d.statement,
+        "correct": list(d.added[:1]) == expected and abs(d.after.rmse / sigma - 1.0) < 0.3,
+        "before_rmse_pN": d.before.rmse, "after_rmse_pN": d.after.rmse, "after_params": d.after.values,
+        "after_ci95": {k: list(v) for k, v in d.after.ci95.items()}, "candidates": out["candidates"],
+        "wall_s": time.time() - t0, "data_refinement": DATA_REF, "fit_refinement": FIT_REF,
+    }
+
+
+def main(argv):
+    enable_compilation_cache()
+    cases = argv or list(CASES)
+    records = [r for r in _load(OUT) if r.get("data_refinement") == DATA_REF and r.get("fit_refinement") == FIT_REF]
+    done = {r["case"] for r in records}
+    for case in cases:
+        if case not in CASES:
+            raise SystemExit(f"unknown case {case!r}; expected some of {sorted(CASES)}")
+        if case in done:
+            continue
+        print(f"{case}:", flush=True)
+        rec = run(case)
+        records.append(rec)
+        _save(OUT, records)
+        print(f"{case}: added {rec['added']}, RMSE {rec['before_rmse_pN']:.3g} -> {rec['after_rmse_pN']:.3g} pN "
+              f"(noise {rec['noise_pN']:.3g}), {'correct' if rec['correct'] else 'WRONG'}, {rec['wall_s']:.0f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

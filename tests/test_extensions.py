@@ -1,0 +1,204 @@
+"""The model extensions that the diagnosis tries (fitting.diagnose), each against a closed form
+or an exact identity: cortical tension rising with area dilation, a two-region cell (nucleus),
+a strain-stiffening (Gent) spring, probe compliance; and the fits compiled once over a
+superset of parameters (CompiledResiduals)."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcell import ParameterError, StaticProblem, half_disc
+from jaxcell.fem import forms
+from jaxcell.materials import NeoHookean, maxwell, prony
+from jaxcell.materials.homogeneous import uniaxial_F
+from jaxcell.problems.indentation import indent, indentation_problem, nucleus_fraction, triangle_program, with_nucleus
+from jaxcell.problems.transient import StepController
+
+R0 = 4.0
+
+
+@pytest.fixture(scope="module")
+def cell_mesh():
+    return half_disc(R0, refinement=2)
+
+
+# -- cortical tension that rises with the surface dilation -----------------------------------
+def test_area_dilation_energy_under_uniform_dilation_matches_the_closed_form(cell_mesh):
+    """x = lambda X dilates every surface element by lambda^2: the surface energy is
+    gamma_0 lambda^2 A_0 + K_A/2 A_0 (lambda^2 - 1)^2, and its lambda-derivative is
+    2 lambda A_0 gamma with gamma = gamma_0 + K_A (lambda^2 - 1) (relative 1e-12)."""
+    gamma0, K = 31.0, 250.0
+    problem = StaticProblem.build(cell_mesh, NeoHookean(G=100.0), tension=gamma0, area_modulus=K)
+    X = problem.reference_nodes
+    A0 = float(jnp.sum(jax.vmap(forms.edge_area)(X[problem.surface_edges])))
+    assert A0 == pytest.approx(4.0 * np.pi * R0**2, rel=1e-3)  # the mesh's sphere
+
+    def surface_energy(lam):
+        x = lam * X
+        return jnp.sum(jax.vmap(problem._edge_energy, in_axes=(0, 0, None))(x[problem.surface_edges], X[problem.surface_edges], 0.0))
+
+    for lam in (0.9, 1.0, 1.07, 1.3):
+        expected = gamma0 * lam**2 * A0 + 0.5 * K * A0 * (lam**2 - 1.0) ** 2
+        assert float(surface_energy(lam)) == pytest.approx(expected, rel=1e-12)
+        tension = gamma0 + K * (lam**2 - 1.0)
+        assert float(jax.grad(surface_energy)(lam)) == pytest.approx(2.0 * lam * A0 * tension, rel=1e-12)
+
+
+def test_area_modulus_is_validated(cell_mesh):
+    with pytest.raises(ParameterError, match=r"area_modulus = -1.*pN/um"):
+        StaticProblem.build(cell_mesh, NeoHookean(G=100.0), area_modulus=-1.0)
+
+
+# -- a two-region cell -------------------------------------------------------------------------
+def test_nucleus_volume_fraction_integrates_to_the_sphere_volume():
+    """sum_e f_e V_e = 4/3 pi (0.6 R)^3 within 1%; halving the sub-grid spacing does not
+    change it by more than that (the staircase of partially covered elements converges)."""
+    setup = indentation_problem(maxwell(185.0, 31.0), cell_radius=R0, refinement=3)
+    X = setup.problem.reference_nodes
+    V = np.asarray(jax.vmap(lambda X_e: jnp.sum(forms.reference_volumes(X_e)))(X[setup.problem.elements]))
+    exact = 4.0 / 3.0 * np.pi * (0.6 * R0) ** 3
+    coarse = float(np.sum(nucleus_fraction(setup, 0.6, samples=12) * V))
+    fine = float(np.sum(nucleus_fraction(setup, 0.6, samples=24) * V))
+    assert coarse == pytest.approx(exact, rel=0.01)
+    assert fine == pytest.approx(exact, rel=0.01)
+    assert abs(fine - coarse) < 0.01 * exact
+    with pytest.raises(ParameterError, match="radius_fraction"):
+        nucleus_fraction(setup, 1.5)
+
+
+def test_region_scale_tangent_is_the_derivative_of_its_residual(cell_mesh):
+    """Element energies scaled per element: the assembled tangent equals the forward-mode
+    derivative of the residual (relative 1e-10) at a deformed state."""
+    problem = StaticProblem.build(cell_mesh, NeoHookean(G=100.0), tension=20.0)
+    scale = 1.0 + 4.0 * np.random.default_rng(0).random(problem.elements.shape[0])
+    problem = problem.with_region_scale(scale)
+    x = 0.05 * jnp.asarray(np.random.default_rng(1).standard_normal(problem.n_dofs))
+    x = x.at[problem.dirichlet_dofs].set(0.0)
+    K = problem.pattern.to_scipy(problem.full_jacobian(x, 0.0)).toarray()
+    dense = np.asarray(jax.jacfwd(lambda y: problem.full_residual(y, 0.0))(x))
+    err = np.max(np.abs(K - dense)) / np.max(np.abs(dense))
+    assert err < 1e-10
+
+
+def test_a_nucleus_filling_the_cell_equals_the_scaled_material():
+    """Scaling every element's energy by s is the material (s G, s mu) on the same mesh and
+    penalty: forces equal to 1e-8 relative; a real nucleus (0.6 R, 3x) stiffens the cell, more
+    at 1 um than at 0.25 um (the deeper probe feels more of the nucleus)."""
+    mat = maxwell(185.0, 31.0, scheme="exponential")
+    base = indentation_problem(mat, tension=31.0, cell_radius=R0, refinement=2)
+    program = triangle_program(depth=1.0, speed=5.1)
+    times = jnp.linspace(0.0, 2.0 / 5.1, 9)
+    kw = dict(controller=StepController(adaptive=False), dt0=1.0, max_steps=200, max_depth_step=0.05)
+    s = 2.5
+    whole = with_nucleus(base, s, fraction=np.ones(base.problem.elements.shape[0]))
+    scaled = eqx.tree_at(lambda p: p.problem.material, base, maxwell(s * 185.0, s * 31.0, scheme="exponential"))
+    f_whole = np.asarray(indent(whole, program, times, **kw).force_pN)
+    f_scaled = np.asarray(indent(scaled, program, times, **kw).force_pN)
+    assert np.max(np.abs(f_whole - f_scaled)) < 1e-8 * np.max(np.abs(f_scaled))
+    f_base = np.asarray(indent(base, program, times, **kw).force_pN)
+    f_nucleus = np.asarray(indent(with_nucleus(base, 3.0), program, times, **kw).force_pN)
+    gain = f_nucleus[1:5] / f_base[1:5]  # depths 0.25, 0.5, 0.75, 1 um
+    assert np.all(gain > 1.0) and gain[3] > gain[0] + 0.05
+
+
+# -- strain stiffening --------------------------------------------------------------------------
+@pytest.mark.parametrize("b", [0.0, 0.5, 2.0])
+def test_gent_spring_uniaxial_stress_matches_the_closed_form(b):
+    """Incompressible uniaxial stretch of a Gent spring (1/J_m = b): the Cauchy stress
+    difference is G (lambda^2 - 1/lambda) / (1 - b (I1 - 3)), I1 = lambda^2 + 2/lambda
+    (relative 1e-10); b = 0 is neo-Hookean."""
+    G = 40.0
+    mat = prony(G, [1e-12], [1.0], stiffening=b)  # a negligible Maxwell branch
+    hist = mat.initial_history()
+    for lam in (0.8, 1.2, 1.4):  # b (I1 - 3) < 1: below locking
+        F = uniaxial_F(lam)
+        tau = np.asarray(mat.kirchhoff_stress(F, hist, 0.0))
+        i1 = lam**2 + 2.0 / lam
+        expected = G * (lam**2 - 1.0 / lam) / (1.0 - b * (i1 - 3.0))
+        assert tau[1, 1] - tau[0, 0] == pytest.approx(expected, rel=1e-10)  # z is the stretched axis
+
+
+def test_stiffening_is_validated():
+    with pytest.raises(ParameterError, match="stiffening"):
+        prony(10.0, [10.0], [1.0], stiffening=-0.1)
+
+
+# -- probe compliance -------------------------------------------------------------------------
+def test_probe_compliance_indents_by_the_measured_depth_minus_the_deflection():
+    """With compliance c (um/pN) the cell is indented by the measured depth minus c x the
+    measured force: the model equals the base model run on that depth (to 1e-9 pN)."""
+    from fitting import ForceCurve
+    from fitting.model import IndentationModel
+
+    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    force = 300.0 * np.sin(np.pi * t / t[-1])  # measured forces (pN)
+    c = 4e-4
+    model = IndentationModel(refinement=2, max_depth_step=0.05)
+    v = model.defaults()
+    with_compliance = np.asarray(model.simulator(ForceCurve(t, depth, force), v)({**v, "compliance": c}))
+    shifted = np.asarray(model.simulator(ForceCurve(t, depth - c * force, force), v)(v))
+    assert np.max(np.abs(with_compliance - shifted)) < 1e-9
+    assert np.max(np.abs(with_compliance - np.asarray(model.simulator(ForceCurve(t, depth, force), v)(v)))) > 1.0
+
+
+# -- fits compiled once over a superset of parameters -----------------------------------------
+def test_compiled_residuals_fit_like_plain_residuals_and_compile_once():
+    """A fit of a damped sine through CompiledResiduals gives the plain fit's values (1e-8)
+    for different free sets, bounds and ties, while the residual function is traced once for
+    the values and once per number of free parameters for the Jacobian."""
+    from fitting import CompiledResiduals, fit_least_squares
+
+    t = jnp.linspace(0.0, 3.0, 40)
+    data = 2.0 * jnp.exp(-0.7 * t) * jnp.sin(3.0 * t) + 0.01 * jnp.asarray(np.random.default_rng(0).standard_normal(40))
+    traces = []
+
+    def residuals(v):
+        traces.append(1)
+        return v["a"] * jnp.exp(-v["k"] * t) * jnp.sin(v["w"] * t) + v["b"] - data
+
+    start = {"a": 1.5, "k": 1.0, "w": 2.8, "b": 0.0}
+    compiled = CompiledResiduals(residuals, start)
+    cases = [
+        dict(free=("a", "k")),
+        dict(free=("a", "w")),
+        dict(free=("a", "k", "w", "b"), bounds={"b": (None, None)}),
+        dict(free=("a", "w"), tied={"k": lambda v: 0.25 * v["w"]}),
+    ]
+    for case in cases:
+        plain = fit_least_squares(residuals, start, **case)
+        fast = fit_least_squares(compiled, start, **case)
+        for name in case["free"]:
+            assert fast.values[name] == pytest.approx(plain.values[name], rel=1e-8)
+            assert fast.stderr[name] == pytest.approx(plain.stderr[name], rel=1e-6)
+    traces.clear()
+    for case in cases:
+        fit_least_squares(compiled, {**start, "a": 1.4}, **case)
+    assert len(traces) == 0  # everything compiled already
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        compiled({"q": 1.0})
+
+
+def test_the_superset_model_with_every_effect_absent_is_the_base_model():
+    """The diagnosis fits everything on one superset model (every extension present, held at
+    its absent value: no spring, no stiffening, nucleus ratio 1, K_A = 0, a second mode of
+    1e-9 G, instrument effects 0): its forces equal the base model's to 1e-8 of the peak."""
+    from fitting import ForceCurve
+    from fitting.diagnose import _absent, superset_model
+    from fitting.model import IndentationModel
+
+    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    curve = ForceCurve(t, 1.0 - np.abs(5.1 * t - 1.0), np.zeros_like(t))
+    base = IndentationModel(refinement=2, max_depth_step=0.05)
+    superset = superset_model(base)
+    assert set(superset.extensions) == {"long_term_modulus", "second_mode", "strain_stiffening", "nucleus", "area_dilation"}
+    v = _absent(superset.defaults())
+    f_base = np.asarray(base.simulator(curve, base.defaults())(base.defaults()))
+    f_super = np.asarray(superset.simulator(curve, v)(v))
+    assert np.max(np.abs(f_super - f_base)) < 1e-8 * np.max(f_base)
+    layer = superset_model(IndentationModel(layer_thickness=20.0))
+    assert "nucleus" not in layer.extensions
+    with pytest.raises(ParameterError, match="nucleus"):
+        IndentationModel(layer_thickness=20.0, extensions=("nucleus",))
