@@ -112,15 +112,19 @@ def cv_rmse(res: FitResult, folds: int = 4) -> float:
     return float(np.sqrt(np.mean(e * e)))
 
 
-def superset_model(model: IndentationModel) -> IndentationModel:
-    """``model`` with every extension that applies to it (the nucleus needs a cell)."""
-    exts = [e for e in EXTENSIONS if not (e == "nucleus" and model.layer_thickness is not None)]
+def superset_model(model: IndentationModel, candidates=None) -> IndentationModel:
+    """``model`` with the extensions of ``candidates`` (default: all) that apply to it (the
+    nucleus needs a cell)."""
+    names = CANDIDATES if candidates is None else candidates
+    wanted = {CANDIDATES[n][0] for n in names} - {None}
+    exts = [e for e in EXTENSIONS if e in wanted and not (e == "nucleus" and model.layer_thickness is not None)]
     return dataclasses.replace(model, extensions=tuple(exts))
 
 
 def _absent(values: dict) -> dict:
     out = {**values, **{k: v for k, v in _ABSENT.items() if k in values}}
-    out.update(G_2=_TINY * values["G"], mu_2=_TINY * values["mu"])
+    if "G_2" in values:
+        out.update(G_2=_TINY * values["G"], mu_2=_TINY * values["mu"])
     out.update({k: 0.0 for k in INSTRUMENT})
     return out
 
@@ -128,7 +132,7 @@ def _absent(values: dict) -> dict:
 def diagnose(
     curves, *, model: IndentationModel | None = None, values: dict | None = None, free=("G", "mu"), candidates=None,
     folds: int = 4, alpha: float = 0.01, bic_threshold: float = 10.0, max_effects: int = 3, noise=None, max_steps: int = 40,
-    screen_steps: int = 3, full_fits: int = 3, mesh_correction: bool = True, progress=None,
+    screen_steps: int = 5, full_fits: int = 3, mesh_correction: bool = True, progress=None,
 ) -> Diagnosis:
     """Diagnose one or many force ``curves`` (fitted jointly, each scaled by its ``noise``).
 
@@ -157,7 +161,7 @@ def diagnose(
         names = [n for n in names if CANDIDATES[n][0] is None]  # material extensions are of the Maxwell cell
     if model.layer_thickness is not None:
         names = [n for n in names if n != "stiff_nucleus"]
-    superset = superset_model(model) if model.model == "maxwell" else model
+    superset = superset_model(model, names) if model.model == "maxwell" else model
     defaults = _absent(superset.defaults()) if model.model == "maxwell" else superset.defaults()
     values = {**defaults, **(values or {})}
     depth = np.concatenate([c.depth_um for c in curves])

@@ -273,12 +273,13 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10):
         trial = theta + step
         r_new = np.asarray(f(trial))
         cost_new = float(r_new @ r_new)
-        if np.isfinite(cost_new) and cost_new < cost:
+        J_new = np.asarray(jac(trial)) if np.isfinite(cost_new) and cost_new < cost else None
+        if J_new is not None and not np.all(np.isfinite(J_new)):
+            # the simulation runs there but its sensitivities do not: treat it as a failed trial
+            J_new, cost_new = None, np.inf
+        if J_new is not None:
             stalled = cost - cost_new <= ftol * cost
-            theta, r, cost, lam = trial, r_new, cost_new, max(lam / 3.0, 1e-12)
-            J = np.asarray(jac(theta))
-            if not np.all(np.isfinite(J)):
-                return theta, r, J, it, False, f"the Jacobian is not finite at step {it} (cost {cost:.6g})"
+            theta, r, cost, lam, J = trial, r_new, cost_new, max(lam / 3.0, 1e-12), J_new
             if np.all(np.abs(step) <= atol + rtol * np.abs(theta)):
                 return theta, r, J, it, True, ""
             if stalled:

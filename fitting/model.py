@@ -171,7 +171,8 @@ class IndentationModel:
         nucleus = None if layer or "nucleus" not in ext else nucleus_fraction(base, NUCLEUS_RADIUS_FRACTION)
         controller = StepController(adaptive=False)
         model, scheme, fs, step, adjoint = self.model, self.scheme, self.finite_strain, self.max_depth_step, self.adjoint
-        n_steps = int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 16
+        # room for cut-back steps (deep indentations on fine meshes reject a third of their steps)
+        n_steps = 3 * int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 64
 
         def simulate(v):
             v = {**values, **v}

@@ -1,8 +1,8 @@
 """The diagnosis loop (fit, residual, candidates, add the effect) on synthetic curves.
 
-Same-mesh data (refinement 2, the fit's mesh) with 1% noise: this checks the decision logic
-and the candidate scoring, not the discretisation; the finer-mesh version of the acceptance
-is a study. Marked slow (each diagnosis fits the base model and five candidates, about ten
+Same-mesh data (refinement 2, the fit's mesh; so without the mesh correction) with 1% noise:
+this checks the decision logic and the candidate scoring, not the discretisation; the
+finer-mesh version of the acceptance is ``benchmarks/studies/diagnosis.py``. Marked slow (each diagnosis fits the base model and five candidates, about ten
 minutes on 2 cores): outside the default run, ``python -m pytest -q -m slow`` runs it."""
 
 import numpy as np
@@ -29,7 +29,7 @@ def _cycle(extra=None, seed=0, points=30):
 
 
 def test_no_missing_effect_keeps_the_base_model():
-    d = diagnose(_cycle(), model=MODEL, values={"G": 150.0, "mu": 40.0})
+    d = diagnose(_cycle(), model=MODEL, values={"G": 150.0, "mu": 40.0}, mesh_correction=False)
     print(d.statement, d.to_json()["before"]["rmse_pN"])
     assert d.added == ()
     assert "noise" in d.statement
@@ -40,7 +40,7 @@ def test_an_undeclared_force_baseline_is_found_and_removed():
     hidden in the data: the loop adds the baseline effect, recovers it within 3 standard
     errors, and the RMSE falls to the noise level (within 30%)."""
     curve = _cycle({"force_offset": 12.0, "force_tilt": -20.0}, seed=1)
-    d = diagnose(curve, model=MODEL, values={"G": 150.0, "mu": 40.0})
+    d = diagnose(curve, model=MODEL, values={"G": 150.0, "mu": 40.0}, mesh_correction=False)
     out = d.to_json()
     print(d.statement, out["before"]["rmse_pN"], out["after"]["rmse_pN"], out["candidates"])
     assert d.added[:1] == ("force_baseline",)

@@ -3,9 +3,12 @@ than the fit, with noise, are diagnosed without a label; and curves with no miss
 
     python benchmarks/studies/diagnosis.py [CASE ...]     # default: every case, in order
 
-Data: refinement ``DATA_REF`` (4) with probe steps of 0.02 um; the fit and the diagnosis use
-refinement ``FIT_REF`` (2) with 0.04 um, mesh-corrected from refinement 3 (exponential update, thesis flat punch, one cycle to
-``DEPTH`` um at 5.1 um/s, gamma 31, ``POINTS`` points, Gaussian noise of 1% of the peak).
+Data: refinement ``DATA_REF`` (3) with probe steps of 0.01 um; the fit and the diagnosis use
+refinement ``FIT_REF`` (2) with 0.04 um, mesh-corrected from refinement 3 with 0.02 um (so
+the correction's mesh is the data's; a refinement-4 data set takes about 10 minutes a curve
+here). Exponential update, thesis flat punch, gamma 31; the probe goes to ``DEPTH`` um at
+5.1 um/s, holds for ``HOLD`` s and retracts at 5.1 um/s (``POINTS`` points, the hold
+separating elastic from viscous effects); Gaussian noise of 1% of the peak.
 A case is correct when the first added effect is the hidden one (none for ``none``) and
 the final RMSE is within 30% of the noise level. Results go to
 ``benchmarks/studies/results/diagnosis.json`` after every case (atomically); finished
@@ -28,8 +31,8 @@ from recovery import _load, _save  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "results", "diagnosis.json")
-DEPTH, SPEED, POINTS, NOISE = 1.5, 5.1, 30, 0.01
-DATA_REF, FIT_REF = int(os.environ.get("DIAG_DATA_REF", 4)), int(os.environ.get("DIAG_FIT_REF", 2))
+DEPTH, SPEED, HOLD, POINTS, NOISE = 1.5, 5.1, 0.6, 36, 0.01
+DATA_REF, FIT_REF = int(os.environ.get("DIAG_DATA_REF", 3)), int(os.environ.get("DIAG_FIT_REF", 2))
 TRUTH = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
 
 #: hidden effect -> (model extension or None, its true values)
@@ -48,16 +51,17 @@ CASES = {
 
 
 def _template():
-    t = np.linspace(0.0, 2.0 * DEPTH / SPEED, POINTS)
-    depth = DEPTH - np.abs(SPEED * t - DEPTH)
-    return ForceCurve(t, depth, np.zeros_like(t), {"probe": "flat", "speed_um_per_s": SPEED})
+    ramp = DEPTH / SPEED
+    t = np.linspace(0.0, 2.0 * ramp + HOLD, POINTS)
+    depth = np.clip(np.minimum(SPEED * t, DEPTH - SPEED * (t - ramp - HOLD)), 0.0, DEPTH)
+    return ForceCurve(t, depth, np.zeros_like(t), {"probe": "flat", "speed_um_per_s": SPEED, "hold_s": HOLD})
 
 
 def synthetic(case: str, seed: int = 0) -> tuple[ForceCurve, float]:
     """The noisy curve of ``case`` and its noise level (pN). Probe compliance is simulated
     by fixed-point iteration on the force (the cell sees the depth minus c x force)."""
     ext, truth = CASES[case]
-    model = IndentationModel(refinement=DATA_REF, max_depth_step=0.02, extensions=(ext,) if ext else ())
+    model = IndentationModel(refinement=DATA_REF, max_depth_step=0.01, extensions=(ext,) if ext else ())
     template = _template()
     values = {**model.defaults(), **TRUTH, **truth}
     force = np.zeros_like(template.time_s)
