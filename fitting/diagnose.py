@@ -180,6 +180,10 @@ def diagnose(
                 bounds[n] = (1e-3 * start["G"], 1e3 * start["G"])
             elif n == "mu_2":
                 bounds[n] = (1e-3 * start["mu"], 1e4 * start["mu"])
+        start = dict(start)
+        for n, (lo, hi) in bounds.items():  # a screened value may sit on a bound: move it inside
+            if lo is not None and hi is not None:
+                start[n] = min(max(float(start[n]), lo + 1e-6 * (hi - lo)), hi - 1e-6 * (hi - lo))
         return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=steps)
 
     def candidate_start(name, current_values):
@@ -238,7 +242,11 @@ def diagnose(
             if not np.isfinite(c.bic):
                 continue
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
-            res = fit(free_now + params, c.fit.values, max_steps)
+            try:
+                res = fit(free_now + params, c.fit.values, max_steps)
+            except Exception as exc:  # scored out, as in the screen
+                scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
+                continue
             if not res.converged:
                 scored[i] = Candidate(c.name, res, np.inf, np.inf, res.message, True)
             else:
