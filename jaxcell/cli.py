@@ -473,8 +473,66 @@ def _cmd_transit(args) -> int:
     return 0 if res.completed else 1
 
 
+def _positive_list(name):
+    def parse(text):
+        values = []
+        for part in text.split(","):
+            part = part.strip()
+            try:
+                value = float(part)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{name} must be comma-separated numbers, got {text!r}")
+            if not value > 0:
+                raise argparse.ArgumentTypeError(f"{name} = {part} must be > 0")
+            values.append(value)
+        return values
+
+    return parse
+
+
+def _cmd_sweep(args) -> int:
+    from .sweeps import DaskExecutor, IndentationSweep, Loop, ResultsStore, TransitSweep, Vmapped, grid, run_sweep
+
+    if args.task == "indentation":
+        task = IndentationSweep(tension=args.gamma, refinement=args.refinement, outputs=args.outputs,
+                                max_depth_step=args.max_depth_step)
+        names = {"G": args.G, "mu": args.mu, "cell_radius": args.cell_radius, "probe_radius": args.probe_radius}
+    else:
+        task = TransitSweep(tension=args.gamma, refinement=args.refinement)
+        names = {"G_star": args.G_star, "R_star": args.R_star, "a_star": args.a_star}
+    cases = grid(**{k: v for k, v in names.items() if v is not None})
+    args.executor = args.executor or ("vmap" if args.task == "indentation" else "loop")
+    executor = {"loop": Loop(), "vmap": Vmapped(args.chunk_size), "dask": DaskExecutor(args.scheduler, args.workers)}[args.executor]
+    summary = run_sweep(task, cases, args.store, executor=executor, retry_failed=args.retry_failed)
+    with ResultsStore(args.store, task.describe()) as store:
+        rows = store.rows()
+    table = [{**r["params"], "status": r["status"],
+              **({k: v for k, v in r["result"].items() if not isinstance(v, list)} if r["result"] else {"error": r["error"]})}
+             for r in rows]
+    if args.out:
+        columns = list(dict.fromkeys(k for row in table for k in row))
+        lines = [",".join(columns)] + [",".join("" if row.get(c) is None else str(row.get(c)) for c in columns) for row in table]
+        _write_atomic(args.out, "\n".join(lines) + "\n")
+    failed = sum(r["status"] == "failed" for r in rows)
+    if args.json:
+        print(json.dumps({"task": args.task, "store": args.store, "cases": len(cases), "done_now": summary.done,
+                          "failed_now": summary.failed, "skipped": summary.skipped, "failed": failed, "seconds": summary.seconds,
+                          "table": table}))
+    else:
+        print(f"Sweep {args.task}: {len(cases)} cases, {summary.done} computed, {summary.failed} failed, "
+              f"{summary.skipped} already in {args.store}, in {summary.seconds:.1f} s")
+    return 0 if failed == 0 else 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one readable line (``--help`` still prints the usage)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="jaxcell", description="Differentiable cell mechanics in JAX (units: um, s, pN, Pa).")
+    parser = _Parser(prog="jaxcell", description="Differentiable cell mechanics in JAX (units: um, s, pN, Pa).")
     sub = parser.add_subparsers(dest="command")
     demo = sub.add_parser("demo", help="compress a cell between two plates (the default job)")
     demo.add_argument("--G", type=_positive("G"), default=185.0, help="shear modulus, Pa (default 185)")
@@ -535,6 +593,32 @@ def build_parser() -> argparse.ArgumentParser:
     tra.add_argument("--json", action="store_true", help="print one JSON object (transit_time_s, T_star, G_star, R_star, a_star, dp_eff_Pa, ...)")
     tra.add_argument("--out", help="write the edges' positions and the tip velocity as CSV (atomically)")
     tra.set_defaults(func=_cmd_transit)
+
+    swp = sub.add_parser("sweep", help="a batched sweep over geometry and material, recorded case by case in a resumable store")
+    swp.add_argument("task", choices=("indentation", "transit"), help="what each case runs")
+    swp.add_argument("--store", required=True, help="SQLite results file; an interrupted sweep resumes from it")
+    swp.add_argument("--executor", choices=("vmap", "loop", "dask"), default=None,
+                     help="vmap: chunks as one batched program (indentation); loop: one by one; dask: a dask.distributed cluster "
+                          "(default vmap for indentation, loop for transit)")
+    swp.add_argument("--chunk-size", type=_positive_int("chunk size"), default=8, help="cases per vmapped chunk (default 8)")
+    swp.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")
+    swp.add_argument("--workers", type=_positive_int("workers"), default=2, help="LocalCluster worker processes (default 2)")
+    swp.add_argument("--retry-failed", action="store_true", help="recompute the cases recorded as failed")
+    swp.add_argument("--gamma", type=_nonnegative("gamma"), default=31.0, help="cortical tension, pN/um (default 31)")
+    swp.add_argument("--refinement", type=_positive_int("refinement"), default=2, help="mesh refinement level (default 2)")
+    swp.add_argument("--outputs", type=_positive_int("outputs"), default=20, help="indentation: report intervals (default 20)")
+    swp.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.05,
+                     help="indentation: largest probe travel per time step, um (default 0.05)")
+    swp.add_argument("--G", type=_positive_list("G"), default=None, help="indentation: shear moduli, Pa (comma-separated; default 14.25)")
+    swp.add_argument("--mu", type=_positive_list("mu"), default=None, help="indentation: viscosities, Pa s (default 15)")
+    swp.add_argument("--cell-radius", type=_positive_list("cell radius"), default=None, help="indentation: cell radii, um (default 4)")
+    swp.add_argument("--probe-radius", type=_positive_list("probe radius"), default=None, help="indentation: flat punch radii, um (default 1)")
+    swp.add_argument("--G-star", type=_positive_list("G-star"), default=None, help="transit: G/dp_eff values (default 100)")
+    swp.add_argument("--R-star", type=_positive_list("R-star"), default=None, help="transit: R_min/R_cell values (default 0.625)")
+    swp.add_argument("--a-star", type=_positive_list("a-star"), default=None, help="transit: a/R_cell values (default 10)")
+    swp.add_argument("--json", action="store_true", help="print one JSON object (counts and the results table)")
+    swp.add_argument("--out", help="write the results table as CSV (atomically)")
+    swp.set_defaults(func=_cmd_sweep)
 
     diag = sub.add_parser("diagnose", help="fit, test the residual for structure, add the missing effect, report before and after")
     diag.add_argument("data", nargs="+", help="one or more curves (CSV or instrument files), fitted jointly")

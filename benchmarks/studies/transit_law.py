@@ -1,0 +1,71 @@
+"""The transit-time law (issue 8): thesis Figs. 15a-c and 16 and Eq. 6.10 re-derived from a sweep.
+
+    python benchmarks/studies/transit_law.py [--quick]
+
+Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
+and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
+Maxwell, mu 30.8 Pa s, gamma 31 pN/um, dp_eff 20 Pa (so dp = 20 Pa + dp_crit), in a capillary of
+1.5 cell radii, refinement 2. Every case is written to ``results/transit_law.sqlite`` when it
+finishes (resumable: run again after an interruption); the fit and the figure go to
+``results/transit_law.json`` and ``results/transit_law.png`` (atomically).
+"""
+
+import json
+import os
+import sys
+
+import numpy as np
+
+from jaxcell._config import enable_compilation_cache
+from jaxcell.sweeps import Loop, ResultsStore, TransitSweep, fit_transit_law, grid, run_sweep
+from jaxcell.sweeps.law import THESIS_LAW
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+STORE = os.path.join(HERE, "results", "transit_law.sqlite")
+OUT = os.path.join(HERE, "results", "transit_law.json")
+FIG = os.path.join(HERE, "results", "transit_law.png")
+R_STARS, A_STARS = (0.625, 0.6875, 0.75, 0.85), (2.0, 10.0, 40.0)
+
+
+def cases(quick: bool = False):
+    law = grid(G_star=[100.0], R_star=R_STARS, a_star=A_STARS)
+    if quick:
+        return law
+    return law + grid(G_star=[3.0, 10.0, 30.0], R_star=R_STARS[:3], a_star=A_STARS)
+
+
+def summarise(task: TransitSweep) -> dict:
+    with ResultsStore(STORE, task.describe()) as store:
+        rows = store.rows()
+    done = [r for r in rows if r["status"] == "done"]
+    law = [r for r in done if r["params"]["G_star"] == 100.0]
+    out = {"cases": rows, "fit": None}
+    if len(law) >= 4:
+        a, R, T = (np.array([r["params"][k] if k != "T_star" else r["result"]["T_star"] for r in law]) for k in ("a_star", "R_star", "T_star"))
+        fit = fit_transit_law(a, R, T)
+        out["fit"] = fit.as_dict()
+        out["relative_to_thesis"] = {k: getattr(fit, k) / v for k, v in THESIS_LAW.items()}
+    return out
+
+
+def main(argv):
+    enable_compilation_cache()
+    task = TransitSweep()
+    summary = run_sweep(task, cases("--quick" in argv), STORE, executor=Loop(), progress=True)
+    print(summary, file=sys.stderr)
+    result = summarise(task)
+    from jaxcell.cli import _write_atomic
+
+    _write_atomic(OUT, json.dumps(result, indent=1) + "\n")
+    try:
+        from jaxcell.plot import transit_law_figure
+
+        transit_law_figure(result, FIG)
+    except ImportError:
+        pass
+    if result["fit"]:
+        print(json.dumps({k: result["fit"][k] for k in ("coefficient", "a_exponent", "R_exponent", "ci95")}))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

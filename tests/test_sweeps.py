@@ -1,0 +1,167 @@
+"""Sweeps: the durable store (a sweep killed half-way resumes to the same table), vmapped and
+looped indentation sweeps giving the same numbers, the Dask path on a LocalCluster, failed cases
+recorded without stopping the sweep, and the Eq. 6.10 fit recovering known constants."""
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxcell._validate import ParameterError
+from jaxcell.sweeps import (AbstractBatchedTask, DaskExecutor, IndentationSweep, Loop, ResultsStore, Vmapped,
+                            fit_transit_law, grid, run_sweep)
+from jaxcell.sweeps.law import transit_law
+
+#: A cheap indentation sweep: refinement 1, five report times, probe steps of 0.1 um.
+SMALL = dict(refinement=1, outputs=5, max_depth_step=0.1)
+
+
+class _Square(AbstractBatchedTask):
+    """A toy batched task: x -> x^2, failing for x > 2 (the runner's bookkeeping, not physics)."""
+
+    axes = ("x",)
+    x: float = 1.0
+
+    def describe(self):
+        return {"task": "square"}
+
+    def run_case(self, params):
+        x = self.full_case(params)["x"]
+        if x > 2:
+            raise RuntimeError(f"x = {x} is too large")
+        return {"y": x * x}
+
+    def run_batch(self, columns):
+        x = np.asarray(columns["x"])
+        ok = x <= 2
+        return {"y": np.asarray(jnp.asarray(x) ** 2)}, ok, [None if k else "x is too large" for k in ok]
+
+    def row_result(self, results, i):
+        return {"y": float(results["y"][i])}
+
+
+def test_store_records_atomically_and_refuses_another_sweep(tmp_path):
+    path = str(tmp_path / "s.sqlite")
+    with ResultsStore(path, {"task": "square"}) as store:
+        store.record({"x": 1.0}, result={"y": 1.0})
+        store.record({"x": 3.0}, error="too large")
+        with pytest.raises(ValueError):
+            store.record({"x": 2.0})
+    with ResultsStore(path, {"task": "square"}) as store:
+        assert [r["status"] for r in store.rows()] == ["done", "failed"]
+        assert store.table() == [{"x": 1.0, "y": 1.0}]
+    with pytest.raises(ParameterError, match="another sweep"):
+        ResultsStore(path, {"task": "cube"})
+    with pytest.raises(ParameterError, match="does not exist"):
+        ResultsStore(str(tmp_path / "missing" / "s.sqlite"), {"task": "square"})
+
+
+@pytest.mark.parametrize("executor", [Loop(), Vmapped(chunk_size=2)], ids=["loop", "vmap"])
+def test_a_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path, executor, capsys):
+    path = str(tmp_path / "s.sqlite")
+    cases = grid(x=[1.0, 3.0, 2.0])
+    summary = run_sweep(_Square(), cases, path, executor=executor, progress=True)
+    assert (summary.done, summary.failed, summary.skipped) == (2, 1, 0)
+    assert "failed=1" in capsys.readouterr().err  # the progress bar counts failures
+    with ResultsStore(path, {"task": "square"}) as store:
+        rows = {r["params"]["x"]: r for r in store.rows()}
+    assert rows[3.0]["status"] == "failed" and "too large" in rows[3.0]["error"]
+    assert rows[2.0]["result"] == {"y": 4.0}
+    again = run_sweep(_Square(), cases, path, executor=executor)
+    assert (again.done, again.failed, again.skipped) == (0, 0, 3)  # resumed: nothing recomputed
+    with pytest.raises(ParameterError, match="x = -1"):
+        run_sweep(_Square(), [{"x": -1.0}], path)
+    with pytest.raises(ParameterError, match="'y' is not one of x"):
+        run_sweep(_Square(), [{"y": 1.0}], path)
+
+
+def test_vmapped_and_looped_indentation_sweeps_give_the_same_numbers(tmp_path):
+    """Cell radius, probe radius and G are inputs of one compiled program; three cases in chunks
+    of two (the last one padded). Forces agree to 1e-8 relative."""
+    task = IndentationSweep(**SMALL)
+    cases = grid(G=[14.25, 40.0], cell_radius=[3.5], probe_radius=[0.8]) + [{"G": 20.0, "cell_radius": 4.0}]
+    run_sweep(task, cases, str(tmp_path / "loop.sqlite"), executor=Loop())
+    run_sweep(task, cases, str(tmp_path / "vmap.sqlite"), executor=Vmapped(chunk_size=2))
+    with ResultsStore(str(tmp_path / "loop.sqlite"), task.describe()) as a, ResultsStore(str(tmp_path / "vmap.sqlite"), task.describe()) as b:
+        loop, vmap = a.rows(), b.rows()
+    assert len(loop) == len(vmap) == 3 and all(r["status"] == "done" for r in loop + vmap)
+    for x, y in zip(loop, vmap):
+        assert x["params"] == y["params"]
+        fx, fy = np.array(x["result"]["force_pN"]), np.array(y["result"]["force_pN"])
+        np.testing.assert_allclose(fy, fx, rtol=1e-8, atol=1e-8 * np.max(np.abs(fx)))
+    stiff = {tuple(r["params"].values()): r["result"]["stiffness_pN_per_um"] for r in loop}
+    assert stiff[(40.0, 3.5, 0.8)] > stiff[(14.25, 3.5, 0.8)]  # a stiffer cell is stiffer
+
+
+def _sweep_cmd(store):
+    return [sys.executable, "-m", "jaxcell.cli", "sweep", "indentation", "--executor", "loop", "--store", store,
+            "--refinement", "1", "--outputs", "5", "--max-depth-step", "0.1", "--G", "10,20,30,40", "--json"]
+
+
+def _done(store):
+    if not os.path.exists(store):
+        return 0
+    try:
+        with sqlite3.connect(store, timeout=5) as db:
+            return db.execute("SELECT COUNT(*) FROM cases WHERE status = 'done'").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0
+
+
+def test_a_sweep_killed_half_way_resumes_to_the_uninterrupted_table(tmp_path):
+    whole, killed = str(tmp_path / "whole.sqlite"), str(tmp_path / "killed.sqlite")
+    out = subprocess.run(_sweep_cmd(whole), capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["done_now"] == 4
+    proc = subprocess.Popen(_sweep_cmd(killed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while _done(killed) < 1 and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = _done(killed)
+    assert 1 <= before < 4, f"kill -9 after {before} of 4 cases"
+    out = subprocess.run(_sweep_cmd(killed), capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["skipped"] == before and summary["done_now"] == 4 - before
+    desc = IndentationSweep(**SMALL).describe()
+    with ResultsStore(whole, desc) as a, ResultsStore(killed, desc) as b:
+        ta, tb = a.table(), b.table()
+    assert [r["G"] for r in ta] == [r["G"] for r in tb] == [10.0, 20.0, 30.0, 40.0]
+    for x, y in zip(ta, tb):
+        np.testing.assert_allclose(y["force_pN"], x["force_pN"], rtol=1e-10, atol=1e-9)
+
+
+def test_the_dask_path_gives_the_looped_results(tmp_path):
+    pytest.importorskip("dask.distributed")
+    task = IndentationSweep(**SMALL)
+    cases = grid(G=[10.0, 40.0])
+    run_sweep(task, cases, str(tmp_path / "loop.sqlite"), executor=Loop())
+    summary = run_sweep(task, cases, str(tmp_path / "dask.sqlite"), executor=DaskExecutor(n_workers=2))
+    assert (summary.done, summary.failed) == (2, 0)
+    with ResultsStore(str(tmp_path / "loop.sqlite"), task.describe()) as a, ResultsStore(str(tmp_path / "dask.sqlite"), task.describe()) as b:
+        for x, y in zip(a.table(), b.table()):
+            assert x["G"] == y["G"]
+            np.testing.assert_allclose(y["force_pN"], x["force_pN"], rtol=1e-10, atol=1e-9)
+
+
+def test_the_transit_law_fit_recovers_known_constants():
+    a, R = (g.ravel() for g in np.meshgrid([2.0, 10.0, 40.0], [0.625, 0.6875, 0.75, 0.85]))
+    exact = transit_law(a, R, 0.35, -0.58, -6.5)
+    fit = fit_transit_law(a, R, exact, start=(1.0, -1.0, -4.0))
+    assert abs(fit.coefficient - 0.35) < 1e-8 and abs(fit.a_exponent + 0.58) < 1e-8 and abs(fit.R_exponent + 6.5) < 1e-7
+    noisy = exact * np.exp(0.03 * np.random.default_rng(1).standard_normal(a.size))
+    fit = fit_transit_law(a, R, noisy)
+    for name, true in (("coefficient", 0.35), ("a_exponent", -0.58), ("R_exponent", -6.5)):
+        lo, hi = fit.ci95[name]
+        assert lo < true < hi, (name, lo, hi)
+    with pytest.raises(ParameterError, match="at least 4"):
+        fit_transit_law(a[:3], R[:3], exact[:3])
