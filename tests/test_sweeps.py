@@ -165,3 +165,39 @@ def test_the_transit_law_fit_recovers_known_constants():
         assert lo < true < hi, (name, lo, hi)
     with pytest.raises(ParameterError, match="at least 4"):
         fit_transit_law(a[:3], R[:3], exact[:3])
+
+
+_SHARDED_SCRIPT = r"""
+import jax, jax.numpy as jnp, numpy as np
+from jaxcell.sweeps import AbstractBatchedTask, Vmapped, ResultsStore, grid, run_sweep
+assert len(jax.local_devices()) == 2
+seen = []
+
+class Cube(AbstractBatchedTask):
+    axes = ("x",)
+    x: float = 1.0
+    def describe(self):
+        return {"task": "cube"}
+    def run_case(self, params):
+        return {"y": self.full_case(params)["x"] ** 3}
+    def run_batch(self, columns):
+        seen.append(len(columns["x"].sharding.device_set))
+        y = jax.jit(jax.vmap(lambda x: x ** 3))(columns["x"])
+        return {"y": np.asarray(y)}, np.ones(len(y), bool), [None] * len(y)
+    def row_result(self, results, i):
+        return {"y": float(results["y"][i])}
+
+import sys
+run_sweep(Cube(), grid(x=[1.0, 2.0, 3.0]), sys.argv[1], executor=Vmapped(chunk_size=1))
+assert seen == [2, 2], seen  # chunks rounded up to the device count and spread over both
+with ResultsStore(sys.argv[1], {"task": "cube"}) as s:
+    assert [r["y"] for r in s.table()] == [1.0, 8.0, 27.0]
+print("ok")
+"""
+
+
+def test_vmapped_chunks_are_sharded_over_several_local_devices(tmp_path):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT, str(tmp_path / "s.sqlite")], capture_output=True,
+                         text=True, env=env, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr

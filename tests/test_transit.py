@@ -85,6 +85,29 @@ def test_a_cell_wider_than_the_throat_squeezes_through_in_contact():
     assert r.tip_velocity[in_throat].min() < 0.3 * r.tip_velocity[0]
 
 
+def test_the_plasma_viscosity_hardly_changes_a_squeeze_limited_transit():
+    """Thesis Appendix C: while the cell squeezes through, the plasma's shear in the film is
+    negligible, so a ten times less viscous plasma gives nearly the same transit time (here the
+    cell is 1e4 and 1e5 times as viscous as the plasma). The film's drag relative to the driving
+    force is about (mu_p / mu_cell) 2 L_travel L_contact / (delta R_min T*), 3.7% at 1e4 here
+    (3 um of travel, 1 um of contact, T* 0.43), and it falls tenfold at 1e5: so the times may
+    differ by about 4%, not more (5% asserted; at 1e3 against 1e4 they differ by 33%). A regression test: the cell, stuck
+    at the throat, grew its steps and then jumped past the throat in one implicit step (the
+    obstacle is seen only at a step's end); such steps are now retried shorter, so no step
+    moves the cell more than 3 x the target."""
+    crit = 2.0 * (1.0 / 0.75 - 1.0)
+    times = []
+    for viscosity in (1e-3, 1e-4):
+        r = transit(newtonian(10.0), tension=1.0, pressure_drop=1.5 * crit, capillary_radius=1.25, min_radius=0.75,
+                    curvature_radius=3.0, cell_radius=1.0, delta=0.05, refinement=1, target_displacement=0.1,
+                    viscosity=viscosity)
+        assert r.completed
+        assert np.max(np.abs(np.diff(r.front_z))) <= 3.0 * 0.1 * (1 + 1e-9)
+        times.append(r.transit_time_s)
+    print("transit times at plasma viscosity 1e-3, 1e-4 Pa s:", times)
+    assert abs(times[1] / times[0] - 1.0) < 0.05
+
+
 def test_transit_inputs_are_checked():
     with pytest.raises(ParameterError, match="cell_radius"):
         transit(maxwell(100.0, 10.0), tension=1.0, pressure_drop=1.0, capillary_radius=1.0, min_radius=0.5,

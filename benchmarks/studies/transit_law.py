@@ -1,6 +1,7 @@
 """The transit-time law (issue 8): thesis Figs. 15a-c and 16 and Eq. 6.10 re-derived from a sweep.
 
     python benchmarks/studies/transit_law.py [--quick]
+    python benchmarks/studies/transit_law.py --film        # the plasma-film sensitivity study
 
 Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
 and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
@@ -8,6 +9,11 @@ Maxwell, mu 30.8 Pa s, gamma 31 pN/um, dp_eff 20 Pa (so dp = 20 Pa + dp_crit), i
 1.5 cell radii, refinement 2. Every case is written to ``results/transit_law.sqlite`` when it
 finishes (resumable: run again after an interruption); the fit and the figure go to
 ``results/transit_law.json`` and ``results/transit_law.png`` (atomically).
+
+``--film``: the G* 100 corner cases (R* 0.625 and 0.85, a* 2 and 40) again with the plasma ten
+times less viscous, and with the contact surface twice as far from the wall (delta 0.2 um), into
+``results/transit_film_*.sqlite`` and ``results/transit_film.json``: how much of T* is the shear
+of the plasma film between the cell and the wall, which the thesis (Appendix C) takes as negligible.
 """
 
 import json
@@ -48,8 +54,27 @@ def summarise(task: TransitSweep) -> dict:
     return out
 
 
+def film_study():
+    corners = grid(G_star=[100.0], R_star=[0.625, 0.85], a_star=[2.0, 40.0])
+    variants = {"plasma_viscosity_1e-4": TransitSweep(plasma_viscosity=1e-4), "delta_0.2": TransitSweep(delta=0.2),
+                "base": TransitSweep()}
+    out = {}
+    for name, task in variants.items():
+        path = STORE if name == "base" else os.path.join(HERE, "results", f"transit_film_{name}.sqlite")
+        run_sweep(task, corners, path, executor=Loop(), progress=True)
+        with ResultsStore(path, task.describe()) as store:
+            out[name] = {json.dumps(r["params"], sort_keys=True): (r["result"] or {}).get("T_star") for r in store.rows()
+                         if r["params"] in corners}
+    from jaxcell.cli import _write_atomic
+
+    _write_atomic(os.path.join(HERE, "results", "transit_film.json"), json.dumps(out, indent=1) + "\n")
+    print(json.dumps(out, indent=1))
+
+
 def main(argv):
     enable_compilation_cache()
+    if "--film" in argv:
+        return film_study()
     task = TransitSweep()
     summary = run_sweep(task, cases("--quick" in argv), STORE, executor=Loop(), progress=True)
     print(summary, file=sys.stderr)

@@ -134,6 +134,10 @@ class CellFlowHistory(eqx.Module):
     final_nodes: np.ndarray
 
 
+#: A step that moves the cell more than this many times ``target_displacement`` is retried shorter.
+MAX_STEP_OVERSHOOT = 3.0
+
+
 def simulate_cell_in_flow(
     mesh, inside: np.ndarray, material, *, tension: float, dt: float, n_steps: int, end_pressures=None,
     viscosity: float = PLASMA_VISCOSITY, mesh_motion=None, stop=None, target_displacement=None, max_dt=None,
@@ -146,8 +150,9 @@ def simulate_cell_in_flow(
     mesh_motion: node positions from positions whose cell nodes have moved (default: harmonic
     extension from the initial mesh). stop(t, nodes) -> True ends the march. With
     ``target_displacement`` (um) the step adapts so that the cell's largest nodal displacement
-    per step is about that (at most doubling, up to ``max_dt``). A step whose Newton solve fails
-    is halved up to ``max_cutbacks`` times; then the error says where and why.
+    per step is about that (at most doubling, up to ``max_dt``), and a step that moves it more
+    than ``MAX_STEP_OVERSHOOT`` times that is retried shorter. A step whose Newton solve fails
+    is halved; after ``max_cutbacks`` retries the error says where and why.
     obstacle: a rigid surface the cell's surface nodes may not cross (frictionless penalty
     contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``)."""
     inside, surface, n_steps = checked_march(mesh, inside, viscosity, tension, dt, n_steps)
@@ -189,13 +194,21 @@ def simulate_cell_in_flow(
                 jnp.asarray(step_size), plasma.dirichlet_dofs, pattern, jnp.asarray(scale), **contact,
             )
             x_new, code, iters, norm, history_new = _coupled_step(system, x)
-            if int(code) == RESULTS.successful._value:
+            reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
+            jump = 0.0
+            if reason is None and target_displacement is not None:
+                # An implicit step sees the obstacle only at its end: a step far beyond the target
+                # can carry the cell past a throat it could not squeeze through. Retry it shorter.
+                v_try = np.asarray(x_new[: 2 * mesh.n_nodes]).reshape(-1, 2)[cell_nodes]
+                jump = step_size * float(np.max(np.abs(v_try)))
+                if jump > MAX_STEP_OVERSHOOT * target_displacement:
+                    reason = f"the cell moved {jump:.3g} um in one step, over {MAX_STEP_OVERSHOOT:g} x the target {target_displacement:.3g} um"
+            if reason is None:
                 break
             if cut == max_cutbacks:
                 raise SolverError(f"coupled step {step} at t = {t:.4g} s (dt {step_size:.3g} s, cut back {cut} times): "
-                                  f"{RESULTS._index_to_message[int(code)]} (residual {float(norm):.3g} pN after "
-                                  f"{int(iters)} iterations)")
-            step_size *= 0.5
+                                  f"{reason} (residual {float(norm):.3g} pN after {int(iters)} iterations)")
+            step_size *= 0.5 if jump == 0.0 else max(0.05, 0.8 * target_displacement / jump)
         x, history = x_new, history_new
         v = np.asarray(x[: 2 * mesh.n_nodes]).reshape(-1, 2)
         speeds.append(region_integral(nodes, elements[inside], v[:, 1]) / region_integral(nodes, elements[inside]))

@@ -157,8 +157,8 @@ class TransitSweep(AbstractSweepTask):
     """Transit of a Maxwell cell with cortical tension through the thesis constriction (Eq. 3.1),
     swept in the thesis's dimensionless groups: G_star = G / dp_eff, R_star = R_min / R_cell,
     a_star = a / R_cell, with dp_eff = dp - dp_crit held at ``dp_eff`` (Pa) and
-    dp_crit = 2 gamma (1/R_min - 1/R_cell) (Eq. 6.4). Reports T_star = T dp_eff / mu and the
-    transit time T (s)."""
+    dp_crit = 2 gamma (1/R_min - 1/R_cell) (Eq. 6.4); plasma of ``plasma_viscosity`` (Pa s).
+    Reports T_star = T dp_eff / mu and the transit time T (s)."""
 
     G_star: float = 100.0
     R_star: float = 0.625
@@ -170,11 +170,12 @@ class TransitSweep(AbstractSweepTask):
     capillary_factor: float = 1.5
     delta: float = 0.1
     refinement: int = 2
+    plasma_viscosity: float = 1.0e-3
     axes = ("G_star", "R_star", "a_star")
 
     def describe(self) -> dict:
         fields = ("G_star", "R_star", "a_star", "cell_radius", "mu", "tension", "dp_eff", "capillary_factor", "delta",
-                  "refinement")
+                  "refinement", "plasma_viscosity")
         return {"task": "transit", **{f: getattr(self, f) for f in fields}}
 
     def run_case(self, params: dict) -> dict:
@@ -186,7 +187,8 @@ class TransitSweep(AbstractSweepTask):
         dp_crit = 2.0 * self.tension * (1.0 / rmin - 1.0 / Rc)
         res = transit(maxwell(full["G_star"] * self.dp_eff, self.mu), tension=self.tension,
                       pressure_drop=self.dp_eff + dp_crit, capillary_radius=self.capillary_factor * Rc, min_radius=rmin,
-                      curvature_radius=full["a_star"] * Rc, cell_radius=Rc, delta=self.delta, refinement=self.refinement)
+                      curvature_radius=full["a_star"] * Rc, cell_radius=Rc, delta=self.delta, refinement=self.refinement,
+                      viscosity=self.plasma_viscosity)
         if not res.completed:
             raise RuntimeError("the cell did not leave the constriction within the step limit")
         return {"T_star": res.transit_time_s * self.dp_eff / self.mu, "transit_time_s": res.transit_time_s,
