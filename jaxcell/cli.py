@@ -137,6 +137,11 @@ def _cmd_aspirate(args) -> int:
             f"{a:.8g},{b:.8g},{c:.8g},{d:.8g},{e:.3e}" for a, b, c, d, e in zip(*rows.values())
         ]
         _write_atomic(args.out, "\n".join(lines) + "\n")
+    if args.plot:
+        from .plot import curve_figure
+
+        curve_figure(args.plot, t, {"L (aspirated length)": L, "d (far pole)": rows["displacement_um"]}, xlabel="time (s)",
+                     ylabel="um", title=f"aspiration at {args.dp:g} Pa")
     summary = {
         "problem": "aspiration",
         "model": args.model,
@@ -198,6 +203,11 @@ def _cmd_indent(args) -> int:
     if args.out:
         lines = ["time_s,depth_um,force_pN"] + [f"{a:.8g},{b:.8g},{c:.8g}" for a, b, c in zip(*rows.values())]
         _write_atomic(args.out, "\n".join(lines) + "\n")
+    if args.plot:
+        from .plot import curve_figure
+
+        curve_figure(args.plot, rows["depth_um"], {"force": rows["force_pN"]}, xlabel="depth (um)", ylabel="force (pN)",
+                     title=f"indentation, {args.probe} probe: stiffness {k:.4g} pN/um")
     summary = {"problem": "indentation", "model": args.model, "stiffness_pN_per_um": k, "stiffness_first_third_pN_per_um": k3}
     if args.json:
         print(json.dumps({**summary, **rows}))
@@ -414,6 +424,7 @@ def _add_run_arguments(parser, *, refinement, json_help, out_help) -> None:
     parser.add_argument("--rtol", type=_positive("rtol"), default=1e-3, help="time-step error tolerance (default 1e-3)")
     parser.add_argument("--json", action="store_true", help=json_help)
     parser.add_argument("--out", help=out_help)
+    parser.add_argument("--plot", help="draw the curve into this PNG file (needs matplotlib)")
 
 
 def _add_fit_arguments(parser) -> None:
@@ -455,6 +466,11 @@ def _cmd_transit(args) -> int:
         lines = ["time_s,front_z_um,rear_z_um,tip_velocity_um_per_s"] + [
             f"{a:.8g},{b:.8g},{c:.8g},{d:.8g}" for a, b, c, d in zip(res.times, res.front_z, res.rear_z, res.tip_velocity)]
         _write_atomic(args.out, "\n".join(lines) + "\n")
+    if args.plot:
+        from .plot import curve_figure
+
+        curve_figure(args.plot, res.times, {"leading edge": res.front_z, "trailing edge": res.rear_z}, xlabel="time (s)",
+                     ylabel="z (um)", title=f"transit: constriction from z = {-res.outlet_z:.3g} to {res.outlet_z:.3g} um")
     summary = {
         "problem": "transit", "model": args.model, "completed": bool(res.completed),
         "transit_time_s": res.transit_time_s if res.completed else None,
@@ -592,6 +608,7 @@ def build_parser() -> argparse.ArgumentParser:
     tra.add_argument("--step", type=_positive("step"), default=None, help="target cell displacement per step, um (default cell radius / 40)")
     tra.add_argument("--json", action="store_true", help="print one JSON object (transit_time_s, T_star, G_star, R_star, a_star, dp_eff_Pa, ...)")
     tra.add_argument("--out", help="write the edges' positions and the tip velocity as CSV (atomically)")
+    tra.add_argument("--plot", help="draw the edges' positions against time into this PNG file (needs matplotlib)")
     tra.set_defaults(func=_cmd_transit)
 
     swp = sub.add_parser("sweep", help="a batched sweep over geometry and material, recorded case by case in a resumable store")

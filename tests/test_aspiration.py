@@ -82,8 +82,11 @@ def test_newtonian_cell_stops_below_and_flows_above_the_threshold():
 
 def test_command_line_json_and_csv(tmp_path, capsys):
     out = tmp_path / "asp.csv"
-    code = main(["aspirate", "--t-end", "0.1", "--outputs", "2", "--refinement", "3", "--json", "--out", str(out)])
+    png = tmp_path / "asp.png"
+    code = main(["aspirate", "--t-end", "0.1", "--outputs", "2", "--refinement", "3", "--json", "--out", str(out),
+                 "--plot", str(png)])
     assert code == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(capsys.readouterr().out)
     assert len(data["time_s"]) == len(data["length_um"]) == 3
     assert data["time_s"][-1] == pytest.approx(0.1)
@@ -98,4 +101,5 @@ def test_command_line_bad_input_is_one_line(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["aspirate", "--dp", "-1"])
     assert exc.value.code == 2
-    assert "dp = -1 must be > 0" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "dp = -1 must be > 0" in err and len(err.strip().splitlines()) == 1  # no usage block

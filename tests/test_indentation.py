@@ -155,7 +155,7 @@ def test_property_every_case_converges_or_raises_the_documented_error(G, tau, ga
 
 
 @pytest.mark.parametrize("probe", ["sphere", "cone"])
-def test_command_line_other_probes_and_a_hold(probe, capsys):
+def test_command_line_other_probes_and_a_hold(probe, capsys, tmp_path):
     """Sphere and cone probes with an indent-and-hold program: the force rises during the
     indentation, then relaxes during the hold (Maxwell, no tension: towards zero)."""
     import json
@@ -163,7 +163,9 @@ def test_command_line_other_probes_and_a_hold(probe, capsys):
     from jaxcell.cli import main
 
     args = ["indent", "--probe", probe, "--gamma", "0", "--depth", "0.5", "--speed", "5", "--hold", "0.5"]
-    assert main(args + ["--refinement", "2", "--outputs", "18", "--json"]) == 0
+    png = tmp_path / "curve.png"
+    assert main(args + ["--refinement", "2", "--outputs", "18", "--json", "--plot", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
     data = json.loads(capsys.readouterr().out)
     F = np.asarray(data["force_pN"])
     t = np.asarray(data["time_s"])

@@ -80,3 +80,19 @@ def transit_law_figure(result: dict, path: str) -> str:
     ax.legend(fontsize=6)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def curve_figure(path: str, x, curves: dict, *, xlabel: str, ylabel: str, title: str = "") -> str:
+    """One panel of curves y(x) (``curves``: label -> y values) written as a PNG to ``path``."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for label, y in curves.items():
+        ax.plot(np.asarray(x), np.asarray(y), "o-", ms=2.5, label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    if title:
+        ax.set_title(title, fontsize=9)
+    if len(curves) > 1:
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
