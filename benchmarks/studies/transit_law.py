@@ -2,6 +2,7 @@
 
     python benchmarks/studies/transit_law.py [--quick]
     python benchmarks/studies/transit_law.py --film        # the plasma-film sensitivity study
+    python benchmarks/studies/transit_law.py --film-free   # Eq. 6.10 refitted with the plasma 10x less viscous
 
 Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
 and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
@@ -71,10 +72,29 @@ def film_study():
     print(json.dumps(out, indent=1))
 
 
+def film_free_law():
+    """Eq. 6.10 refitted with the plasma ten times less viscous (the film's drag a tenth)."""
+    task = TransitSweep(plasma_viscosity=1e-4)
+    path = os.path.join(HERE, "results", "transit_law_plasma_1e-4.sqlite")
+    run_sweep(task, cases(quick=True), path, executor=Loop(), progress=True)
+    with ResultsStore(path, task.describe()) as store:
+        law = [r for r in store.rows() if r["status"] == "done"]
+    a, R, T = (np.array([r["params"]["a_star"] for r in law]), np.array([r["params"]["R_star"] for r in law]),
+               np.array([r["result"]["T_star"] for r in law]))
+    fit = fit_transit_law(a, R, T).as_dict()
+    from jaxcell.cli import _write_atomic
+
+    out = {"cases": law, "fit": fit, "relative_to_thesis": {k: fit[k] / v for k, v in THESIS_LAW.items()}}
+    _write_atomic(os.path.join(HERE, "results", "transit_law_plasma_1e-4.json"), json.dumps(out, indent=1) + "\n")
+    print(json.dumps({k: fit[k] for k in ("coefficient", "a_exponent", "R_exponent", "ci95")}))
+
+
 def main(argv):
     enable_compilation_cache()
     if "--film" in argv:
         return film_study()
+    if "--film-free" in argv:
+        return film_free_law()
     task = TransitSweep()
     summary = run_sweep(task, cases("--quick" in argv), STORE, executor=Loop(), progress=True)
     print(summary, file=sys.stderr)
