@@ -1,5 +1,5 @@
 """Sweep throughput (issue 8): the same indentation sweep (thesis Table II flat punch, Maxwell
-G over 8 values, refinement 2) run case by case (Loop) and as vmapped chunks (Vmapped), in one
+G over 8 values, refinement 1) run case by case (Loop) and as vmapped chunks (Vmapped), in one
 process after compilation; medians over repeats, interleaved, as cases per second and the
 ratio vmapped / looped.
 
@@ -18,7 +18,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--cases", type=int, default=8)
-    parser.add_argument("--refinement", type=int, default=2)
+    parser.add_argument("--refinement", type=int, default=1)
     parser.add_argument("--quick", action="store_true", help="2 repeats; print, do not write RESULTS.md")
     args = parser.parse_args(argv)
     import jax
@@ -45,6 +45,7 @@ def main(argv=None):
     cold = {}
     for name, fn in (("loop", loop), ("vmap", vmap)):
         cold[name] = _common.time_once(lambda: _common.block(fn()))[0]
+        print(f"{name}: first call {cold[name]:.1f} s", file=sys.stderr, flush=True)
     timings = _common.time_interleaved({"loop": loop, "vmap": vmap}, repeats=repeats, warmup=0)
     ratio = timings["loop"].median / timings["vmap"].median
     info = _common.machine_info()
