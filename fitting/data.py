@@ -10,6 +10,7 @@ import os
 import numpy as np
 
 from jaxcell import ParameterError
+from jaxcell._atomic import write_text_atomic
 
 COLUMNS = ("time_s", "depth_um", "force_pN")
 
@@ -110,20 +111,10 @@ def load_csv(path) -> ForceCurve:
 
 def write_csv(curve: ForceCurve, path) -> None:
     """Write ``curve`` atomically (a temporary file renamed into place)."""
-    import tempfile
-
     path = os.fspath(path)
     lines = [f"# {k}: {v}" for k, v in curve.meta.items()] + [",".join(COLUMNS)]
     lines += [f"{t:.10g},{d:.10g},{f:.10g}" for t, d, f in zip(curve.time_s, curve.depth_um, curve.force_pN)]
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write("\n".join(lines) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 @dataclasses.dataclass(frozen=True)

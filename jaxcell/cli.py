@@ -4,21 +4,9 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 
-
-def _write_atomic(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and rename (never half-written)."""
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+from ._atomic import atomic_path
+from ._atomic import write_text_atomic as _write_atomic
 
 
 def _number(name, ok, bound):
@@ -403,10 +391,9 @@ def _plot_residuals(path, time, before, after, added):
     ax.set_ylabel("residual (pN)")
     ax.legend()
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def _add_material_arguments(parser) -> None:

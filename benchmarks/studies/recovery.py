@@ -14,13 +14,13 @@ every fit, so an interrupted run resumes where it stopped.
 import json
 import os
 import sys
-import tempfile
 import time
 
 import numpy as np
 
 from fitting import ForceCurve, fit_least_squares, fit_multistart
 from fitting.model import IndentationModel
+from jaxcell._atomic import write_text_atomic
 from jaxcell._config import enable_compilation_cache
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -38,10 +38,7 @@ def _cycle() -> ForceCurve:
 
 def _save(path, records):
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".tmp-")
-    with os.fdopen(fd, "w") as f:
-        json.dump(records, f, indent=1)
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(records, indent=1))
 
 
 def _load(path):

@@ -66,7 +66,7 @@ def film_study():
         with ResultsStore(path, task.describe()) as store:
             out[name] = {json.dumps(r["params"], sort_keys=True): (r["result"] or {}).get("T_star") for r in store.rows()
                          if r["params"] in corners}
-    from jaxcell.cli import _write_atomic
+    from jaxcell._atomic import write_text_atomic as _write_atomic
 
     _write_atomic(os.path.join(HERE, "results", "transit_film.json"), json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))
@@ -82,7 +82,7 @@ def film_free_law():
     a, R, T = (np.array([r["params"]["a_star"] for r in law]), np.array([r["params"]["R_star"] for r in law]),
                np.array([r["result"]["T_star"] for r in law]))
     fit = fit_transit_law(a, R, T).as_dict()
-    from jaxcell.cli import _write_atomic
+    from jaxcell._atomic import write_text_atomic as _write_atomic
 
     out = {"cases": law, "fit": fit, "relative_to_thesis": {k: fit[k] / v for k, v in THESIS_LAW.items()}}
     _write_atomic(os.path.join(HERE, "results", "transit_law_plasma_1e-4.json"), json.dumps(out, indent=1) + "\n")
@@ -99,7 +99,7 @@ def main(argv):
     summary = run_sweep(task, cases("--quick" in argv), STORE, executor=Loop(), progress=True)
     print(summary, file=sys.stderr)
     result = summarise(task)
-    from jaxcell.cli import _write_atomic
+    from jaxcell._atomic import write_text_atomic as _write_atomic
 
     _write_atomic(OUT, json.dumps(result, indent=1) + "\n")
     try:

@@ -5,10 +5,10 @@
 from __future__ import annotations
 
 import os
-import tempfile
 
 import numpy as np
 
+from .._atomic import atomic_path
 from .._validate import ParameterError
 
 _FORMATS = {".vtu": "vtu", ".xdmf": "xdmf"}
@@ -37,26 +37,20 @@ def write_fields(path: str, nodes, elements, *, point_data: dict | None = None, 
     pd = {k: _as_vtk_field(k, v, len(nodes)) for k, v in (point_data or {}).items()}
     cd = {k: [_as_vtk_field(k, v, len(elements))] for k, v in (cell_data or {}).items()}
     mesh = meshio.Mesh(points, [("quad9", elements)], point_data=pd, cell_data=cd)
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=ext)
-    os.close(fd)
-    companions = []
-    try:
+    with atomic_path(path) as tmp:
         meshio.write(tmp, mesh, file_format=_FORMATS[ext])
         if ext == ".xdmf":
             # meshio writes the heavy data beside the XML as <name>.h5 and points to it by name.
             h5_tmp, h5 = os.path.splitext(tmp)[0] + ".h5", os.path.splitext(path)[0] + ".h5"
-            with open(tmp) as f:
-                xml = f.read().replace(os.path.basename(h5_tmp), os.path.basename(h5))
-            with open(tmp, "w") as f:
-                f.write(xml)
-            companions.append(h5_tmp)
-            os.replace(h5_tmp, h5)
-        os.replace(tmp, path)
-    finally:
-        for leftover in [tmp, *companions]:
-            if os.path.exists(leftover):
-                os.unlink(leftover)
+            try:
+                with open(tmp) as f:
+                    xml = f.read().replace(os.path.basename(h5_tmp), os.path.basename(h5))
+                with open(tmp, "w") as f:
+                    f.write(xml)
+                os.replace(h5_tmp, h5)
+            finally:
+                if os.path.exists(h5_tmp):
+                    os.unlink(h5_tmp)
     return path
 
 

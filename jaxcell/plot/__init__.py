@@ -3,10 +3,9 @@ atomically and returns its path."""
 
 from __future__ import annotations
 
-import os
-import tempfile
-
 import numpy as np
+
+from .._atomic import atomic_path
 
 
 def _pyplot():
@@ -19,15 +18,10 @@ def _pyplot():
 
 
 def _save(fig, path: str) -> str:
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=130, bbox_inches="tight")
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         fig.clf()
     return path
 
