@@ -458,6 +458,20 @@ def _cmd_transit(args) -> int:
 
         curve_figure(args.plot, res.times, {"leading edge": res.front_z, "trailing edge": res.rear_z}, xlabel="time (s)",
                      ylabel="z (um)", title=f"transit: constriction from z = {-res.outlet_z:.3g} to {res.outlet_z:.3g} um")
+    if args.snapshots or args.animate:
+        from .contact.obstacles import Constriction
+        from .plot import transit_animation, transit_snapshots
+
+        surface = Constriction(args.rmin, args.a, capillary, args.delta)
+
+        def wall(z):
+            return np.asarray(surface.wall_radius(np.asarray(z, dtype=float)))
+
+        title = f"transit {res.transit_time_s:.3g} s" if res.completed else "transit not completed"
+        if args.snapshots:
+            transit_snapshots(args.snapshots, res, wall, title=title)
+        if args.animate:
+            transit_animation(args.animate, res, wall)
     summary = {
         "problem": "transit", "model": args.model, "completed": bool(res.completed),
         "transit_time_s": res.transit_time_s if res.completed else None,
@@ -596,6 +610,8 @@ def build_parser() -> argparse.ArgumentParser:
     tra.add_argument("--json", action="store_true", help="print one JSON object (transit_time_s, T_star, G_star, R_star, a_star, dp_eff_Pa, ...)")
     tra.add_argument("--out", help="write the edges' positions and the tip velocity as CSV (atomically)")
     tra.add_argument("--plot", help="draw the edges' positions against time into this PNG file (needs matplotlib)")
+    tra.add_argument("--snapshots", help="draw six snapshots of the cell in the capillary into this PNG file")
+    tra.add_argument("--animate", help="write an animated GIF of the transit to this file")
     tra.set_defaults(func=_cmd_transit)
 
     swp = sub.add_parser("sweep", help="a batched sweep over geometry and material, recorded case by case in a resumable store")

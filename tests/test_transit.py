@@ -83,6 +83,12 @@ def test_a_cell_wider_than_the_throat_squeezes_through_in_contact():
     assert np.max(np.abs(r.volumes / r.volumes[0] - 1.0)) < 1e-9
     in_throat = np.abs(r.front_z) < 0.5
     assert r.tip_velocity[in_throat].min() < 0.3 * r.tip_velocity[0]
+    # the outline runs from the rear pole to the front pole, both on the axis, at every step
+    assert r.outline.shape[:1] == r.times.shape
+    assert np.max(np.abs(r.outline[:, [0, -1], 0])) < 1e-12
+    r_o, z_o = r.outline[-1, :, 0], r.outline[-1, :, 1]  # frusta between consecutive outline nodes
+    chain_volume = abs(np.sum(np.pi / 3.0 * (r_o[:-1] ** 2 + r_o[:-1] * r_o[1:] + r_o[1:] ** 2) * np.diff(z_o)))
+    assert chain_volume == pytest.approx(r.volumes[-1], rel=0.05)
 
 
 def test_the_plasma_viscosity_hardly_changes_a_squeeze_limited_transit():
@@ -117,16 +123,22 @@ def test_transit_inputs_are_checked():
                 curvature_radius=5.0, cell_radius=0.5)
 
 
-def test_the_transit_command_prints_one_json_object_and_rejects_bad_input(capsys):
+def test_the_transit_command_prints_one_json_object_and_rejects_bad_input(capsys, tmp_path):
     import json
+
+    from PIL import Image
 
     from jaxcell.cli import main
 
     rc = main(["transit", "--G", "1000", "--mu", "1000", "--gamma", "1", "--dp", "1", "--rmin", "0.8", "--a", "20",
                "--cell-radius", "0.3", "--capillary-radius", "1", "--delta", "0", "--refinement", "1", "--step", "0.06",
-               "--json"])
+               "--json", "--snapshots", str(tmp_path / "s.png"), "--animate", str(tmp_path / "t.gif")])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["completed"]
+    with Image.open(tmp_path / "s.png") as im:
+        assert im.format == "PNG"
+    with Image.open(tmp_path / "t.gif") as im:
+        assert im.format == "GIF" and im.n_frames > 10
     for key in ("transit_time_s", "T_star", "G_star", "R_star", "a_star", "dp_eff_Pa"):
         assert key in out
     assert out["T_star"] == pytest.approx(out["transit_time_s"] * out["dp_eff_Pa"] / 1000.0, rel=1e-12)

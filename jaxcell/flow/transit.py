@@ -29,8 +29,8 @@ from .stokes import PLASMA_VISCOSITY
 
 
 class TransitResult(eqx.Module):
-    """Times (s), the leading and trailing edges' z (um) and the tip velocity (um/s) after
-    each step; the crossing times and the transit time (s), NaN-free: ``completed`` says
+    """Times (s), the leading and trailing edges' z (um), the tip velocity (um/s) and the
+    cell's outline at the start and after each step; the crossing times and the transit time (s), NaN-free: ``completed`` says
     whether the trailing edge left the constriction."""
 
     times: np.ndarray
@@ -38,6 +38,7 @@ class TransitResult(eqx.Module):
     rear_z: np.ndarray
     tip_velocity: np.ndarray
     volumes: np.ndarray
+    outline: np.ndarray  # (n_t, s, 2) the cell's surface nodes (r, z), rear pole to front pole, um
     min_gap_um: float  # smallest gap of a surface node to the contact surface over the march (< 0: penetration)
     entry_time_s: float
     exit_time_s: float
@@ -108,6 +109,8 @@ def transit(
     h = simulate_cell_in_flow(mesh, inside, material, tension=tension, dt=dt0, n_steps=max_steps,
                               end_pressures={"inlet": dp, "outlet": 0.0}, viscosity=viscosity, mesh_motion=motion,
                               stop=stop, target_displacement=step, obstacle=surface, progress=progress)
+    # the march records the surface nodes in increasing id order; the outline follows the chain
+    chain = np.searchsorted(np.unique(surface_nodes), surface_nodes)
     front = h.surface[:, :, 1].max(axis=1)
     rear = h.surface[:, :, 1].min(axis=1)
     times = np.concatenate([[0.0], h.times])
@@ -118,6 +121,7 @@ def transit(
     done = t_in is not None and t_out is not None
     return TransitResult(
         times=times, front_z=front, rear_z=rear, tip_velocity=np.gradient(front, times), volumes=h.volumes,
+        outline=np.concatenate([np.asarray(mesh.nodes)[surface_nodes][None], np.asarray(h.surface)[:, chain]]),
         min_gap_um=float(np.min(np.asarray(surface.signed_distance(jnp.asarray(h.surface))))),
         entry_time_s=t_in if t_in is not None else -1.0, exit_time_s=t_out if t_out is not None else -1.0,
         transit_time_s=(t_out - t_in) if done else -1.0, completed=done, inlet_z=-l, outlet_z=l,

@@ -1,0 +1,127 @@
+"""The whole benchmark suite in one command: every script in turn (each rewrites its own
+section of RESULTS.md), then a summary section at the top with each script's wall time and
+exit status and one table of every goal found in the sections, with whether it is met.
+
+    python benchmarks/run_all.py             # the full suite (about an hour on 2 cores)
+    python benchmarks/run_all.py --quick     # every script's smoke run; prints, writes nothing
+    python benchmarks/run_all.py --only bench_fit bench_peer
+    python benchmarks/run_all.py --summary   # only rebuild the summary from RESULTS.md
+
+A goal is read from the sections' tables: a column whose header starts with "goal" holds
+"met" or "not met" for its row (or a "goal" column gives the goal and a "met" column the
+verdict). On a machine with a GPU (``jax.default_backend() == "gpu"``) the scripts record the
+backend and the card in their machine lines; run the suite there with ``--results`` pointing
+at a separate file to report the card's numbers apart.
+"""
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import _common  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+SCRIPTS = ("bench_newton", "bench_fit", "bench_transit", "bench_sweep", "bench_scaling", "bench_peer")
+SUMMARY = "summary"
+
+
+def sections(text: str) -> dict:
+    """Section name -> its markdown body, for every marked section of a results file."""
+    return {m.group(1): m.group(2) for m in re.finditer(r"<!-- (\S+):start -->\n(.*?)<!-- \1:end -->", text, re.S)}
+
+
+def _tables(body: str):
+    """(title, header, rows) of every markdown table in ``body``; title: the nearest heading above."""
+    title, lines = "", body.splitlines()
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("#"):
+            title = line.lstrip("#").strip()
+        if line.startswith("|") and i + 1 < len(lines) and re.match(r"^\|\s*:?-", lines[i + 1]):
+            header = [c.strip() for c in line.strip().strip("|").split("|")]
+            rows, i = [], i + 2
+            while i < len(lines) and lines[i].startswith("|"):
+                rows.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
+                i += 1
+            yield title, header, rows
+            continue
+        i += 1
+
+
+def goals(text: str) -> list:
+    """[section, where, goal, measured row, verdict] for every goal in the results file."""
+    out = []
+    for name, body in sections(text).items():
+        if name == SUMMARY:
+            continue
+        for title, header, rows in _tables(body):
+            for col, head in enumerate(header):
+                if not head.lower().startswith("goal"):
+                    continue
+                for row in rows:
+                    if col >= len(row):
+                        continue
+                    if head.lower() == "goal" and col + 1 < len(row):
+                        goal, verdict = row[col], row[col + 1]
+                    else:
+                        goal, verdict = head, row[col]
+                    if verdict.strip("* ") not in ("met", "not met"):
+                        continue
+                    # the row's label and the measured figures: ratios, wall times, exponents (else the
+                    # column just before the goal)
+                    keys = [k for k, h in enumerate(header) if k != col and re.search(r"^ratio$|wall|\(s\)|exponent", h)]
+                    shown = sorted({0, *(keys or [max(col - 1, 0)])})
+                    measured = "; ".join(f"{header[k]} {row[k]}" for k in shown)
+                    out.append([name, title, goal, measured, verdict.strip("* ")])
+    return out
+
+
+def summary(text: str, runs: list) -> str:
+    found = goals(text)
+    met = sum(1 for g in found if g[-1] == "met")
+    body = ["## Summary (`benchmarks/run_all.py`)", "", _common.machine_markdown(_common.machine_info()), ""]
+    if runs:
+        body += [_common.markdown_table(["script", "exit status", "wall (s)"], runs), ""]
+    body += [f"Goals: {met} of {len(found)} met.", "",
+             _common.markdown_table(["section", "table", "goal", "measured", "verdict"], found, align="lllll"), ""]
+    return "\n".join(body)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="each script's --quick run; prints only")
+    parser.add_argument("--only", nargs="+", choices=SCRIPTS, help="run these scripts only")
+    parser.add_argument("--summary", action="store_true", help="only rebuild the summary section from RESULTS.md")
+    args = parser.parse_args(argv)
+    runs, failed = [], 0
+    if not args.summary:
+        for name in args.only or SCRIPTS:
+            start = time.perf_counter()
+            cmd = [sys.executable, os.path.join(HERE, name + ".py")] + (["--quick"] if args.quick else [])
+            print(f"== {name}: {' '.join(cmd[1:])}", flush=True)
+            rc = subprocess.run(cmd, check=False).returncode
+            failed += rc != 0
+            runs.append([name, rc, f"{time.perf_counter() - start:.0f}"])
+    if args.quick:
+        return 1 if failed else 0
+    with open(_common.RESULTS_PATH, encoding="utf-8") as f:
+        text = f.read()
+    body = summary(text, runs)
+    print(body)
+    # the summary goes first: take it out and put it back right after the title
+    text = re.sub(rf"\n*<!-- {SUMMARY}:start -->.*?<!-- {SUMMARY}:end -->\n*", "\n\n", text, flags=re.S)
+    head, _, rest = text.partition("\n\n")
+    block = f"<!-- {SUMMARY}:start -->\n{body.rstrip()}\n<!-- {SUMMARY}:end -->"
+    intro, _, tail = rest.partition("\n\n")
+    _common.write_atomic(_common.RESULTS_PATH, f"{head}\n\n{intro}\n\n{block}\n\n{tail.lstrip()}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
