@@ -196,11 +196,11 @@ def simulate_cell_in_flow(
             x_new, code, iters, norm, history_new = _coupled_step(system, x)
             reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
             jump = 0.0
+            v = np.asarray(x_new[: 2 * mesh.n_nodes]).reshape(-1, 2)  # one copy off the device per try
             if reason is None and target_displacement is not None:
                 # An implicit step sees the obstacle only at its end: a step far beyond the target
                 # can carry the cell past a throat it could not squeeze through. Retry it shorter.
-                v_try = np.asarray(x_new[: 2 * mesh.n_nodes]).reshape(-1, 2)[cell_nodes]
-                jump = step_size * float(np.max(np.abs(v_try)))
+                jump = step_size * float(np.max(np.abs(v[cell_nodes])))
                 if jump > MAX_STEP_OVERSHOOT * target_displacement:
                     reason = f"the cell moved {jump:.3g} um in one step, over {MAX_STEP_OVERSHOOT:g} x the target {target_displacement:.3g} um"
             if reason is None:
@@ -210,7 +210,6 @@ def simulate_cell_in_flow(
                                   f"{reason} (residual {float(norm):.3g} pN after {int(iters)} iterations)")
             step_size *= 0.5 if jump == 0.0 else max(0.05, 0.8 * target_displacement / jump)
         x, history = x_new, history_new
-        v = np.asarray(x[: 2 * mesh.n_nodes]).reshape(-1, 2)
         speeds.append(region_integral(nodes, elements[inside], v[:, 1]) / region_integral(nodes, elements[inside]))
         moved = nodes.copy()
         moved[cell_nodes] += step_size * v[cell_nodes]

@@ -126,10 +126,17 @@ class IndentationSweep(AbstractBatchedTask):
         messages = [None if k else f"indentation failed: {RESULTS._index_to_message[int(c)]}" for k, c in zip(ok, code)]
         return {k: np.asarray(v) for k, v in out.items()}, ok, messages
 
+    def _depths(self) -> np.ndarray:
+        """Probe depth (um) at the report times: the same for every case (kept once per task)."""
+        key = (self.depth, self.speed, self.outputs)
+        if key not in _DEPTHS:
+            program, times = self._times()
+            _DEPTHS[key] = np.asarray(jax.vmap(program)(jnp.asarray(times)))
+        return _DEPTHS[key]
+
     def row_result(self, results: dict, i: int) -> dict:
-        _, times = self._times()
         force = np.asarray(results["force_pN"][i], dtype=float)
-        depth = np.asarray(jax.vmap(triangle_program(self.depth, self.speed))(jnp.asarray(times)))
+        depth = self._depths()
         return {"stiffness_pN_per_um": float(stiffness(depth, force)), "peak_force_pN": float(np.max(force)),
                 "volume_change": float(results["volume_change"][i]), "accepted_steps": int(results["accepted_steps"][i]),
                 "force_pN": [float(f) for f in force]}
@@ -143,6 +150,7 @@ class IndentationSweep(AbstractBatchedTask):
 
 
 _PROGRAMS: dict = {}
+_DEPTHS: dict = {}
 
 
 def _compiled(task, batched: bool):
