@@ -1,0 +1,38 @@
+"""jaxcell against an independent implementation of the same discrete problem on scikit-fem
+(``benchmarks/peers/skfem_compression.py``: hand-written residual and tangent, skfem assembly):
+plates compressing an incompressible neo-Hookean sphere."""
+
+import os
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxcell
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from benchmarks.peers.skfem_compression import SkfemPlateCompression  # noqa: E402
+
+
+def test_plate_compression_forces_match_the_skfem_peer():
+    problem = jaxcell.plate_compression_problem(4.0, jaxcell.NeoHookean(G=100.0), tension=0.0, max_approach=1.6,
+                                                refinement=2)
+    loads = np.array([0.5, 1.0])
+    sol = jaxcell.solve_static(problem, jnp.asarray(loads))
+    force = np.asarray(jax.vmap(lambda x, l: problem.contact_forces(x, l)[1])(sol.x, jnp.asarray(loads)))
+
+    peer = SkfemPlateCompression(np.asarray(problem.reference_nodes), np.asarray(problem.elements), G=100.0,
+                                 radius=4.0, max_approach=1.6)
+    assert np.isclose(peer.contact_stiffness, float(problem.contact_stiffness), rtol=1e-12)
+    res = peer.solve(loads, keep_states=True)
+
+    print("forces jaxcell", force, "peer", res.force_pN)
+    assert np.all(force > 100.0)  # the plates are well in contact
+    # The same discrete problem: agreement to the Newton tolerance, far inside the 0.5 % asked for.
+    np.testing.assert_allclose(res.force_pN, force, rtol=1e-8)
+    n_u = 2 * problem.n_nodes
+    np.testing.assert_allclose(res.x[:, :n_u], np.asarray(sol.x)[:, :n_u], rtol=0, atol=1e-9)
+    # the same Newton path (an iteration more or less only if a residual fell right at the tolerance)
+    assert np.all(np.abs(res.iterations - np.asarray(sol.iterations)) <= 1)
