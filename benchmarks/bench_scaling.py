@@ -4,9 +4,10 @@ the memory of a gradient against the number of time steps.
     python benchmarks/bench_scaling.py            # rewrites its section of RESULTS.md (~10 min)
     python benchmarks/bench_scaling.py --quick    # fewer sizes and repeats, prints only
 
-1. Unknowns: one converged load step of the neo-Hookean sphere between plates (the static
-   Newton solve, SuperLU) at refinements 2-5; the exponent b of time ~ n^b is fitted by least
-   squares on log-log. Sparse direct solves of 2-D problems grow like n^1.5 at worst (nested
+1. Unknowns: the neo-Hookean sphere between plates solved to two loads (the static Newton
+   solve, default linear solver) at refinements 2-5; the exponent b of the time per Newton
+   iteration ~ n^b is fitted by least squares on log-log (the number of iterations and
+   sub-steps varies with the mesh, so it is divided out). Sparse direct solves of 2-D problems grow like n^1.5 at worst (nested
    dissection); assembly like n.
 2. Time steps: one indentation cycle (Table IV case 1, refinement 2, forward sensitivities
    off) with the probe step capped at 0.04 ... 0.005 um, so the march takes about 75 ... 600
@@ -49,11 +50,14 @@ def unknowns(refinements, repeats):
     rows, n, t = [], [], []
     for ref in refinements:
         problem = plate_compression_problem(4.0, NeoHookean(G=100.0), tension=31.0, max_approach=1.6, refinement=ref)
-        loads = jnp.asarray([0.5])
-        timing = _common.time_call(lambda: solve_static(problem, loads).x, repeats=repeats, warmup=1)
+        loads = jnp.asarray([0.25, 0.5])
+        sol = solve_static(problem, loads)
+        iterations = int(jnp.sum(sol.iterations))
+        timing = _common.time_call(lambda: solve_static(problem, loads).x, repeats=repeats, warmup=0)
         n.append(problem.n_dofs)
-        t.append(timing.median)
-        rows.append([ref, problem.n_dofs, _common.fmt_timing_ms(timing)])
+        t.append(timing.median / iterations)
+        rows.append([ref, problem.n_dofs, int(jnp.sum(sol.steps)), iterations, _common.fmt_timing_ms(timing),
+                     f"{1e3 * timing.median / iterations:.2f}"])
         print("unknowns", rows[-1], flush=True)
     return rows, _exponent(n, t)
 
@@ -165,9 +169,10 @@ def main(argv=None):
         _common.machine_markdown(info),
         f"- {repeats} timed repeats after a warm-up; times in ms as median (min-max)",
         "",
-        "### With unknowns: one converged load step, sphere between plates (neo-Hookean, tension 31, load 0.5)",
+        "### With unknowns: sphere between plates (neo-Hookean, tension 31), loads 0.25 and 0.5 of 1.6 um",
         "",
-        _common.markdown_table(["refinement", "unknowns", "load step (Newton solve)"], rows_n),
+        _common.markdown_table(["refinement", "unknowns", "load sub-steps", "Newton iterations", "whole solve",
+                                "per Newton iteration (ms)"], rows_n),
         "",
         "### With time steps: one indentation cycle (Table IV case 1, refinement 2, 1 um at 5.1 um/s and back)",
         "",
@@ -183,7 +188,7 @@ def main(argv=None):
         "### Fitted exponents",
         "",
         _common.markdown_table(["quantity", "exponent", "goal", "met"], [
-            ["time of a load step against unknowns n", f"{b_n:.2f}", "at most 1.5 (a 2-D sparse direct solve)", "met" if b_n <= 1.5 else "not met"],
+            ["time of a Newton iteration against unknowns n", f"{b_n:.2f}", "at most 1.5 (a 2-D sparse direct solve)", "met" if b_n <= 1.5 else "not met"],
             ["time of a cycle against its steps", f"{b_s:.2f}", "1 within 0.15 (linear)", "met" if abs(b_s - 1.0) <= 0.15 else "not met"],
             ["gradient's extra memory against steps", f"{b_m:.2f}", "below 0.25 (bounded: checkpointed)", "met" if b_m < 0.25 else "not met"],
         ]),

@@ -190,7 +190,8 @@ def _compiled_functions(residuals: CompiledResiduals, coords):
 
 
 def fit_least_squares(
-    residuals, initial: dict, free, *, tied=None, bounds=None, method="lm", rtol=1e-8, atol=1e-8, max_steps=100, throw=True
+    residuals, initial: dict, free, *, tied=None, bounds=None, method="lm", rtol=1e-8, atol=1e-8, max_steps=100, throw=True,
+    progress=None,
 ) -> FitResult:
     """Minimise sum(residuals(values)^2) over the ``free`` parameters; the others stay at their
     ``initial`` values, except the ``tied`` ones, given as functions of the other values (e.g.
@@ -200,7 +201,9 @@ def fit_least_squares(
     ``(low, high)`` (a logistic map, in log space when low > 0) or ``(None, None)`` (unbounded).
     ``method``: ``"lm"`` (host-loop Levenberg-Marquardt) or ``"optimistix"`` (its
     Levenberg-Marquardt, jitted whole). With ``throw=False`` a fit that does not converge is
-    returned with ``converged=False`` and a message instead of raising.
+    returned with ``converged=False`` and a message instead of raising. ``progress(iteration,
+    cost=...)`` is called after each Levenberg-Marquardt iteration of the host loop (for
+    example a ``jaxcell._progress.progress_bar``).
     """
     coords = _Coordinates(initial, free, tied, bounds)
     if isinstance(residuals, CompiledResiduals):
@@ -212,7 +215,8 @@ def fit_least_squares(
         jac = jax.jit(jax.jacfwd(lambda th: jnp.ravel(residuals(coords.unpack(th)))))
     theta0 = coords.theta(initial)
     if method == "lm":
-        theta, r, J, iterations, converged, message = _levenberg_marquardt(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
+        theta, r, J, iterations, converged, message = _levenberg_marquardt(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps,
+                                                                             progress=progress)
     elif method == "optimistix":
         theta, iterations, converged, message = _optimistix_lm(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
         r, J = np.asarray(f(theta)), np.asarray(jac(theta))
@@ -255,7 +259,7 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     )
 
 
-def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10):
+def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10, progress=None):
     """Host-side Levenberg-Marquardt on jitted residual and forward-mode Jacobian functions
     (Marquardt's diagonal scaling). Converged when the step is below atol + rtol |theta|, or
     when an accepted step lowers the cost by less than ``ftol`` of itself (a parameter drifting
@@ -273,6 +277,8 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10):
         trial = theta + step
         r_new = np.asarray(f(trial))
         cost_new = float(r_new @ r_new)
+        if progress is not None:
+            progress(it, cost=f"{min(cost, cost_new):.4g}")
         J_new = np.asarray(jac(trial)) if np.isfinite(cost_new) and cost_new < cost else None
         if J_new is not None and not np.all(np.isfinite(J_new)):
             # the simulation runs there but its sensitivities do not: treat it as a failed trial

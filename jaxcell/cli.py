@@ -301,7 +301,14 @@ def _cmd_fit(args) -> int:
     if args.starts > 1:
         res = fit_multistart(residuals, values, free, starts=args.starts, method=args.method, bounds=bounds)
     else:
-        res = fit_least_squares(residuals, values, free, method=args.method, bounds=bounds, throw=False)
+        from ._progress import progress_bar
+
+        bar = progress_bar(unit="iteration", desc="fit")
+        try:
+            res = fit_least_squares(residuals, values, free, method=args.method, bounds=bounds, throw=False, progress=bar)
+        finally:
+            if bar is not None:
+                bar.close()
     out = {"data": os.path.basename(args.data), "model": args.model, **probe_info, "points": len(curve),
            "geometry": "cell" if args.layer_thickness is None else f"layer {args.layer_thickness} um",
            "refinement": args.refinement, **res.to_json()}
@@ -444,9 +451,16 @@ def _cmd_transit(args) -> int:
 
     material = _material_from_args(args)
     capillary = args.capillary_radius if args.capillary_radius is not None else 1.5 * args.cell_radius
-    res = transit(material, tension=args.gamma, pressure_drop=args.dp, capillary_radius=capillary, min_radius=args.rmin,
-                  curvature_radius=args.a, cell_radius=args.cell_radius, delta=args.delta, refinement=args.refinement,
-                  max_steps=args.max_steps, target_displacement=args.step)
+    from ._progress import progress_bar
+
+    bar = progress_bar(unit="step", desc="transit")
+    try:
+        res = transit(material, tension=args.gamma, pressure_drop=args.dp, capillary_radius=capillary, min_radius=args.rmin,
+                      curvature_radius=args.a, cell_radius=args.cell_radius, delta=args.delta, refinement=args.refinement,
+                      max_steps=args.max_steps, target_displacement=args.step, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
     dp_crit = 2.0 * args.gamma * (1.0 / args.rmin - 1.0 / args.cell_radius)
     dp_eff = args.dp - dp_crit
     if args.out:
