@@ -17,6 +17,15 @@ with skfem forms, numpy node-based contact penalty, the same Newton / line searc
 continuation, ``scipy.sparse.linalg.splu``); its set-up (mesh, bases) is timed separately.
 Both run round-robin (``time_interleaved``), median (min-max) of the repeats.
 
+Viscoelastic relaxation (skipped with ``--no-relaxation``): the same plates and mesh with a
+small-strain standard solid ``standard_solid(50, 50, 50, finite_strain=False)`` (G1 = G2 = 50
+Pa, tau = 1 s, backward Euler), the plates ramped to D = 1.6 um over 0.5 s and held to 4 s,
+``solve_transient`` with fixed steps dt = 0.125 s (``StepController(adaptive=False,
+dt_max=dt)``, ``adjoint="forward"``), the force at every step; the peer
+``benchmarks/peers/skfem_relaxation.py`` adds the hand-written incremental potential, its
+tangent and the per-quadrature-point internal-variable update to the elastic peer and steps
+time the same way. Timed per converged time step (jaxcell after compilation).
+
     python benchmarks/bench_peer.py            # full run (refinements 2 3 4), writes RESULTS.md
     python benchmarks/bench_peer.py --quick    # smoke run (refinement 2, 3 repeats); prints only
 """
@@ -39,6 +48,10 @@ SECTION = "peer"
 GOAL = 3.0
 AGREEMENT = 5e-3  # forces must agree within 0.5 %
 RADIUS, G, MAX_APPROACH = 4.0, 100.0, 1.6
+# relaxation: small-strain standard solid, ramp to MAX_APPROACH over RAMP s, hold to T_END s
+SLS = {"G1": 50.0, "G2": 50.0, "mu2": 50.0}  # Pa, Pa, Pa s: tau = mu2 / G2 = 1 s
+SCHEME = "backward_euler"
+DT, RAMP, T_END = 0.125, 0.5, 4.0  # s
 
 
 def make_problem(refinement: int):
@@ -152,7 +165,162 @@ def bench_size(refinement: int, n_loads: int, repeats: int, warmup: int, with_gr
     return out
 
 
-def render(sizes, info, args) -> str:
+def relaxation_problem(refinement: int):
+    from jaxcell import plate_compression_problem
+    from jaxcell.materials import standard_solid
+
+    material = standard_solid(SLS["G1"], SLS["G2"], SLS["mu2"], finite_strain=False, scheme=SCHEME)
+    return plate_compression_problem(RADIUS, material, tension=0.0, max_approach=MAX_APPROACH, refinement=refinement)
+
+
+def relaxation_times(t_end: float = T_END):
+    import numpy as np
+
+    n = round(t_end / DT)
+    return DT * np.arange(1, n + 1)
+
+
+def jitted_relaxation():
+    import equinox as eqx
+    import jax
+
+    from jaxcell.problems.transient import StepController, solve_transient
+
+    controller = StepController(adaptive=False, dt_max=DT)
+
+    @eqx.filter_jit
+    def run(problem, ts, program):
+        sol = solve_transient(problem, ts, load=program, dt0=DT, controller=controller, adjoint="forward")
+        f = jax.vmap(lambda x, l: problem.contact_forces(x, l)[1])(sol.x, program(ts))
+        return f, sol.x, sol.accepted_steps, sol.rejected_steps, sol.newton_iterations
+
+    return run
+
+
+def bench_relaxation(refinement: int, repeats: int, warmup: int, t_end: float = T_END) -> dict:
+    import jax.numpy as jnp
+    import numpy as np
+
+    from benchmarks.peers.skfem_relaxation import peer_from_jaxcell
+    from jaxcell.problems.transient import LoadProgram
+
+    run = jitted_relaxation()
+    problem = relaxation_problem(refinement)
+    program = LoadProgram.ramp_hold(1.0, RAMP)
+    ts_np = relaxation_times(t_end)
+    ts = jnp.asarray(ts_np)
+    knots, values = np.asarray(program.times), np.asarray(program.values)
+
+    t0 = time.perf_counter()
+    peer = peer_from_jaxcell(problem, radius=RADIUS, max_approach=MAX_APPROACH)
+    t_setup = time.perf_counter() - t0
+    if not np.isclose(peer.contact_stiffness, float(problem.contact_stiffness), rtol=1e-12):
+        raise RuntimeError("peer and jaxcell contact stiffnesses differ")
+    if not np.isclose(peer.tolerance, float(problem.residual_tolerance()), rtol=1e-12):
+        raise RuntimeError("peer and jaxcell Newton tolerances differ")
+
+    def peer_relax(keep_states=False):
+        return peer.relax(ts_np, knots, values, dt0=DT, dt_max=DT, keep_states=keep_states)
+
+    t_first, (f_jc, x_jc, acc_jc, rej_jc, it_jc) = _common.time_once(lambda: run(problem, ts, program))
+    res = peer_relax(keep_states=True)
+    f_jc, x_jc = np.asarray(f_jc), np.asarray(x_jc)
+    if res.accepted_steps != int(acc_jc) or res.rejected_steps != int(rej_jc):
+        raise RuntimeError("peer and jaxcell took different time steps")
+    n_u = 2 * problem.n_nodes
+    rel = np.abs(res.force_pN - f_jc) / np.abs(f_jc)
+    du = np.abs(res.x[:, :n_u] - x_jc[:, :n_u]).max()
+
+    timings = _common.time_interleaved({"jaxcell": lambda: run(problem, ts, program), "peer": peer_relax},
+                                       repeats=repeats, warmup=warmup)
+    paired = statistics.median(p / j for p, j in zip(timings["peer"].samples, timings["jaxcell"].samples))
+    split = peer_relax().timings
+    return {
+        "refinement": refinement,
+        "n_dofs": int(problem.n_dofs),
+        "n_elements": int(problem.elements.shape[0]),
+        "ts": ts_np,
+        "force_jaxcell": f_jc,
+        "force_peer": res.force_pN,
+        "max_rel_force": float(rel.max()),
+        "max_abs_u": float(du),
+        "steps": int(acc_jc),
+        "rejected": int(rej_jc),
+        "iterations_jaxcell": int(it_jc),
+        "iterations_peer": int(res.newton_iterations),
+        "first_call": t_first,
+        "compile": t_first - timings["jaxcell"].median,
+        "peer_setup": t_setup,
+        "timings": timings,
+        "paired_ratio": paired,
+        "peer_split": split,
+    }
+
+
+def render_relaxation(relax) -> list:
+    from _common import markdown_table
+
+    r0 = relax[0]
+    n_ramp = round(RAMP / DT)
+    out = [
+        "",
+        "### Viscoelastic relaxation: plates ramped and held on a small-strain standard solid",
+        "",
+        (f"- Problem: `plate_compression_problem({RADIUS}, standard_solid({SLS['G1']:g}, {SLS['G2']:g}, "
+        f"{SLS['mu2']:g}, finite_strain=False), tension=0.0, max_approach={MAX_APPROACH}, refinement=r)`: "
+        f"long-term spring G1 = {SLS['G1']:g} Pa plus a Maxwell branch G2 = {SLS['G2']:g} Pa, mu2 = {SLS['mu2']:g} Pa s "
+        f"(tau = {SLS['mu2'] / SLS['G2']:g} s), a law linear in the Green-Lagrange strain (hereditary integral in the "
+        f"reference configuration), incompressible; `{SCHEME}` update of the per-quadrature-point viscous strain"),
+        (f"- Load: `LoadProgram.ramp_hold(1.0, {RAMP:g})`: the plates approach by D = {MAX_APPROACH} um over "
+        f"{RAMP:g} s ({n_ramp} steps) and are held to t = {r0['ts'][-1]:g} s; `solve_transient(..., dt0={DT:g}, "
+        f"controller=StepController(adaptive=False, dt_max={DT:g}), adjoint=\"forward\")`: {r0['steps']} fixed "
+        "steps, each one Newton solve from the previous state, the force saved at every step"),
+        ("- Peer: `benchmarks/peers/skfem_relaxation.py` (`SkfemPlateRelaxation`, a subclass of the elastic peer): "
+        "the incremental potential G1 |dev E|^2 + K1 |dev E - A|^2 (K1 = 1 / (1/G2 + dt/mu2)), its stress and "
+        "tangent chained from E to F by hand and assembled with the same skfem forms, the internal variable A "
+        "stored and updated at the 3x3 Gauss points in numpy, the same instantaneous response, step sequence "
+        "(landing on the output times, cut-back, growth) and Newton"),
+        "",
+    ]
+    rows = []
+    for s in relax:
+        f_j, f_p = s["force_jaxcell"], s["force_peer"]
+        peak = int(f_j.argmax())
+        rows.append([
+            s["refinement"], s["n_dofs"], f"{s['steps']} / {s['rejected']}",
+            f"{s['iterations_jaxcell']} / {s['iterations_peer']}",
+            f"{f_j[peak]:.6f} / {f_p[peak]:.6f}", f"{f_j[-1]:.6f} / {f_p[-1]:.6f}",
+            f"{f_j[-1] / f_j[peak]:.4f}",
+            f"{s['max_rel_force']:.1e}", f"{s['max_abs_u']:.1e}",
+            "yes" if s["max_rel_force"] <= AGREEMENT else "**no**",
+        ])
+    out.append(markdown_table(
+        ["refinement", "unknowns", "time steps accepted / rejected", "Newton iterations jaxcell / peer",
+         "peak force (end of ramp) jaxcell / peer (pN)", f"force at t = {r0['ts'][-1]:g} s jaxcell / peer (pN)",
+         "relaxed / peak", "max rel. force difference (all steps)", "max abs. displacement difference (um)",
+         "within 0.5 %"], rows))
+    out += [""]
+    rows = []
+    for s in relax:
+        rows.append(_timing_row(s, s["steps"], s["iterations_jaxcell"], s["iterations_peer"]))
+    out.append(markdown_table(
+        ["refinement", "unknowns", "jaxcell per time step", "peer per time step", "ratio peer / jaxcell",
+         "paired ratio", f"goal >= {GOAL:g}x", "per Newton iteration jaxcell / peer", "peer % assembly / % splu",
+         "ratio bound: peer / its splu", "jaxcell compile (once)", "peer set-up (once)"], rows))
+    met = [s["refinement"] for s in relax if s["timings"]["peer"].median / s["timings"]["jaxcell"].median >= GOAL]
+    missed = [s["refinement"] for s in relax if s["refinement"] not in met]
+    out += [
+        "",
+        ("per time step = the whole run (instantaneous response, all time steps, internal-variable updates, the "
+        "forces) / the number of converged time steps; the other columns as in the elastic table above."),
+        "",
+        (f"**3x goal (relaxation): met at refinement(s) {', '.join(map(str, met)) or 'none'}"
+         + (f"; not met at {', '.join(map(str, missed))}" if missed else "") + "** (after compilation)."),
+    ]
+    return out
+
+
+def render(sizes, info, args, relax=None) -> str:
     from _common import fmt_ms, fmt_timing_ms, markdown_table
 
     n_loads = sizes[0]["n_loads"]
@@ -195,22 +363,7 @@ def render(sizes, info, args) -> str:
     out += ["", "### Wall time per converged load step", ""]
     rows = []
     for s in sizes:
-        t = s["timings"]
-        n = s["n_loads"]
-        it_j, it_p = int(s["iterations_jaxcell"].sum()), int(s["iterations_peer"].sum())
-        ratio = t["peer"].median / t["jaxcell"].median
-        sp = s["peer_split"]
-        rows.append([
-            s["refinement"], s["n_dofs"],
-            fmt_timing_ms(_scaled(t["jaxcell"], 1.0 / n)),
-            fmt_timing_ms(_scaled(t["peer"], 1.0 / n)),
-            f"{ratio:.2f}", f"{s['paired_ratio']:.2f}",
-            "met" if ratio >= GOAL else "not met",
-            f"{fmt_ms(t['jaxcell'].median / it_j)} / {fmt_ms(t['peer'].median / it_p)}",
-            f"{100 * sp['assembly'] / sp['total']:.0f} / {100 * sp['solve'] / sp['total']:.0f}",
-            f"{sp['total'] / sp['solve']:.1f}",
-            f"{s['compile']:.1f} s", _common.fmt_seconds(s["peer_setup"]),
-        ])
+        rows.append(_timing_row(s, s["n_loads"], int(s["iterations_jaxcell"].sum()), int(s["iterations_peer"].sum())))
     out.append(markdown_table(
         ["refinement", "unknowns", "jaxcell per load step", "peer per load step", "ratio peer / jaxcell",
          "paired ratio", f"goal >= {GOAL:g}x", "per Newton iteration jaxcell / peer", "peer % assembly / % splu",
@@ -253,7 +406,27 @@ def render(sizes, info, args) -> str:
             "stiffness held fixed; the peer's central difference (step 1e-4 G, the same contact stiffness) needs two "
             "more full solves per parameter."),
         ]
+    if relax:
+        out += render_relaxation(relax)
     return "\n".join(out)
+
+
+def _timing_row(s, n, it_j, it_p) -> list:
+    """One row of a wall-time table: per step (``n`` steps), the ratio and its goal, per Newton
+    iteration (``it_j``, ``it_p`` in all), where the peer's time goes, the compile and set-up."""
+    from _common import fmt_ms, fmt_timing_ms
+
+    t, sp = s["timings"], s["peer_split"]
+    ratio = t["peer"].median / t["jaxcell"].median
+    return [
+        s["refinement"], s["n_dofs"],
+        fmt_timing_ms(_scaled(t["jaxcell"], 1.0 / n)), fmt_timing_ms(_scaled(t["peer"], 1.0 / n)),
+        f"{ratio:.2f}", f"{s['paired_ratio']:.2f}", "met" if ratio >= GOAL else "not met",
+        f"{fmt_ms(t['jaxcell'].median / it_j)} / {fmt_ms(t['peer'].median / it_p)}",
+        f"{100 * sp['assembly'] / sp['total']:.0f} / {100 * sp['solve'] / sp['total']:.0f}",
+        f"{sp['total'] / sp['solve']:.1f}",
+        f"{s['compile']:.1f} s", _common.fmt_seconds(s["peer_setup"]),
+    ]
 
 
 def _scaled(t, factor):
@@ -268,6 +441,7 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup", type=int, default=1, help="untimed rounds before timing")
     ap.add_argument("--loads", type=int, default=5, help="number of requested load steps (default 5)")
     ap.add_argument("--no-grad", action="store_true", help="skip the gradient timing")
+    ap.add_argument("--no-relaxation", action="store_true", help="skip the viscoelastic relaxation comparison")
     ap.add_argument("--write", action=argparse.BooleanOptionalAction, default=None, help="write RESULTS.md (default: yes, except with --quick)")
     ap.add_argument("--results", default=_common.RESULTS_PATH, help="results file (default benchmarks/RESULTS.md)")
     args = ap.parse_args(argv)
@@ -293,7 +467,21 @@ def main(argv=None) -> int:
             flush=True,
         )
         sizes.append(s)
-    report = render(sizes, info, args)
+    relax = []
+    if not args.no_relaxation:
+        for r in args.refinements:
+            print(f"relaxation, refinement {r} ...", flush=True)
+            s = bench_relaxation(r, args.repeats, args.warmup)
+            t = s["timings"]
+            ok &= s["max_rel_force"] <= AGREEMENT
+            print(
+                f"  {s['n_dofs']} unknowns, {s['steps']} time steps: max rel. force difference {s['max_rel_force']:.2e} "
+                f"(max |du| {s['max_abs_u']:.1e} um); per time step jaxcell {_common.fmt_timing_ms(_scaled(t['jaxcell'], 1 / s['steps']))} ms, "
+                f"peer {_common.fmt_timing_ms(_scaled(t['peer'], 1 / s['steps']))} ms, ratio {t['peer'].median / t['jaxcell'].median:.2f}",
+                flush=True,
+            )
+            relax.append(s)
+    report = render(sizes, info, args, relax)
     print()
     print(report)
     print(f"\n(total {time.perf_counter() - t_start:.0f} s)")

@@ -342,6 +342,13 @@ class SkfemPlateCompression:
         t0 = time.perf_counter()
         grad_u, u_r, p = self._fields(x)
         S, c, _, _, _ = point_state(grad_u, u_r, self.R, p, self.G, self.inv_kappa, tangent=False)
+        r = self._assemble_residual(x, load, S, c)
+        self.timings["assembly"] += time.perf_counter() - t0
+        return r
+
+    def _assemble_residual(self, x, load, S, c):
+        """The residual from the pointwise stress ``S`` and constraint ``c`` at the quadrature
+        points, with the contact penalty's force; fixed rows zero."""
         weight = TWO_PI * self.R
         r_u = _residual_u.assemble(self.basis_u, S=S * weight)
         r_p = _residual_p.assemble(self.basis_p, c=c * weight)
@@ -350,7 +357,6 @@ class SkfemPlateCompression:
         r_u[self.contact_z_dofs] += k * w * (np.maximum(d_top, 0.0) - np.maximum(d_bot, 0.0))
         r = np.concatenate([r_u, r_p])
         r[self.fixed] = 0.0  # x_fixed - x_prescribed = 0 (they are never moved)
-        self.timings["assembly"] += time.perf_counter() - t0
         return r
 
     def tangent(self, x, load):
@@ -359,6 +365,13 @@ class SkfemPlateCompression:
         t0 = time.perf_counter()
         grad_u, u_r, p = self._fields(x)
         _, _, jac, A, _ = point_state(grad_u, u_r, self.R, p, self.G, self.inv_kappa)
+        K_t = self._assemble_tangent(x, load, jac, A)
+        self.timings["assembly"] += time.perf_counter() - t0
+        return K_t
+
+    def _assemble_tangent(self, x, load, jac, A):
+        """The transposed tangent (CSC, jaxcell's unknown order, identity rows at fixed unknowns)
+        from the pointwise tangent ``A`` and the volume ratio ``jac`` at the quadrature points."""
         weight = TWO_PI * self.R
         K_uu = _tangent_uu.assemble(self.basis_u, A=A * weight)
         K_up = _tangent_up.assemble(self.basis_p, self.basis_u, jac=jac * weight)
@@ -370,9 +383,7 @@ class SkfemPlateCompression:
         K.data[np.repeat(self.is_fixed, np.diff(K.indptr))] = 0.0
         K = (K + sp.diags(self.is_fixed.astype(float))).tocsr()
         K = K[self.order][:, self.order]
-        K_t = sp.csc_matrix((K.data, K.indices, K.indptr), shape=K.shape)  # K^T, no copy
-        self.timings["assembly"] += time.perf_counter() - t0
-        return K_t
+        return sp.csc_matrix((K.data, K.indices, K.indptr), shape=K.shape)  # K^T, no copy
 
     def min_jacobian(self, x):
         grad_u, u_r, _ = self._fields(x)
