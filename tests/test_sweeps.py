@@ -63,6 +63,20 @@ def test_store_records_atomically_and_refuses_another_sweep(tmp_path):
         ResultsStore(str(tmp_path / "missing" / "s.sqlite"), {"task": "square"})
 
 
+def test_a_store_opened_read_only_is_read_whole_and_left_untouched(tmp_path):
+    path = str(tmp_path / "s.sqlite")
+    with ResultsStore(path, {"task": "square"}) as store:
+        store.record({"x": 1.0}, result={"y": 1.0})
+    before = sorted(os.listdir(tmp_path)), open(path, "rb").read()
+    with ResultsStore.read_only(path) as store:
+        assert store.description == {"task": "square"} and store.table() == [{"x": 1.0, "y": 1.0}]
+        with pytest.raises(ParameterError, match="read-only"):
+            store.record({"x": 2.0}, result={"y": 4.0})
+    assert (sorted(os.listdir(tmp_path)), open(path, "rb").read()) == before  # no journal files, no change
+    with pytest.raises(ParameterError, match="does not exist"):
+        ResultsStore.read_only(str(tmp_path / "nothing.sqlite"))
+
+
 @pytest.mark.parametrize("executor", [Loop(), Vmapped(chunk_size=2)], ids=["loop", "vmap"])
 def test_a_failed_case_is_recorded_and_the_sweep_goes_on(tmp_path, executor, capsys):
     path = str(tmp_path / "s.sqlite")

@@ -60,6 +60,29 @@ class ResultsStore:
                 f"store = {self.path!r} holds another sweep ({row[0]}); this one is {wanted}: use a new file"
             )
 
+    @classmethod
+    def read_only(cls, path: str) -> "ResultsStore":
+        """Open an existing store to read it, whatever sweep made it: nothing is written and no
+        journal files are created (a store without a write-ahead log is opened as immutable;
+        one whose sweep may still be running, in SQLite's read-only mode)."""
+        import urllib.parse
+
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ParameterError(f"store = {path!r} does not exist")
+        live = os.path.exists(path + "-wal")
+        uri = f"file:{urllib.parse.quote(os.path.abspath(path))}?" + ("mode=ro" if live else "immutable=1")
+        self = cls.__new__(cls)
+        self.path, self._read_only = path, True
+        self._db = sqlite3.connect(uri, uri=True, timeout=60.0, isolation_level=None)
+        return self
+
+    @property
+    def description(self) -> dict:
+        """The sweep's task and fixed settings, as recorded when the store was created."""
+        row = self._db.execute("SELECT value FROM meta WHERE name = 'description'").fetchone()
+        return {} if row is None else json.loads(row[0])
+
     def close(self) -> None:
         self._db.close()
 
@@ -71,6 +94,8 @@ class ResultsStore:
 
     def record(self, params: dict, *, result: dict | None = None, error: str | None = None, seconds: float = 0.0) -> None:
         """Write one finished (``result``) or failed (``error``) case, atomically."""
+        if getattr(self, "_read_only", False):
+            raise ParameterError(f"store = {self.path!r} was opened read-only: it cannot record cases")
         if (result is None) == (error is None):
             raise ValueError("record: give exactly one of result and error")
         status = "done" if error is None else "failed"

@@ -179,12 +179,16 @@ class TransitSweep(AbstractSweepTask):
     delta: float = 0.1
     refinement: int = 2
     plasma_viscosity: float = 1.0e-3
+    target_displacement: float | None = None  # um the cell moves per step (None: transit's default, R_cell / 40)
     axes = ("G_star", "R_star", "a_star")
 
     def describe(self) -> dict:
         fields = ("G_star", "R_star", "a_star", "cell_radius", "mu", "tension", "dp_eff", "capillary_factor", "delta",
                   "refinement", "plasma_viscosity")
-        return {"task": "transit", **{f: getattr(self, f) for f in fields}}
+        out = {"task": "transit", **{f: getattr(self, f) for f in fields}}
+        if self.target_displacement is not None:  # (absent from stores made before it existed)
+            out["target_displacement"] = self.target_displacement
+        return out
 
     def run_case(self, params: dict) -> dict:
         from ..flow.transit import transit
@@ -196,7 +200,7 @@ class TransitSweep(AbstractSweepTask):
         res = transit(maxwell(full["G_star"] * self.dp_eff, self.mu), tension=self.tension,
                       pressure_drop=self.dp_eff + dp_crit, capillary_radius=self.capillary_factor * Rc, min_radius=rmin,
                       curvature_radius=full["a_star"] * Rc, cell_radius=Rc, delta=self.delta, refinement=self.refinement,
-                      viscosity=self.plasma_viscosity)
+                      viscosity=self.plasma_viscosity, target_displacement=self.target_displacement)
         if not res.completed:
             raise RuntimeError("the cell did not leave the constriction within the step limit")
         return {"T_star": res.transit_time_s * self.dp_eff / self.mu, "transit_time_s": res.transit_time_s,
