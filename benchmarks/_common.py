@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 from typing import Callable, Mapping, Sequence
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-RESULTS_PATH = os.path.join(HERE, "RESULTS.md")
+# JAXCELL_RESULTS points every script at another results file (e.g. a GPU run's, kept apart).
+RESULTS_PATH = os.environ.get("JAXCELL_RESULTS") or os.path.join(HERE, "RESULTS.md")
 
 VERSIONED_PACKAGES = ("jax", "jaxlib", "numpy", "scipy", "equinox", "klujax")
 
@@ -189,7 +190,8 @@ def machine_info(packages: Sequence[str] = VERSIONED_PACKAGES) -> dict[str, str]
     try:
         import jax
 
-        info["jax backend"] = f"{jax.default_backend()} ({len(jax.devices())} device)"
+        devices = jax.devices()
+        info["jax backend"] = f"{jax.default_backend()} ({len(devices)} device, {devices[0].device_kind})"
     except Exception:  # pragma: no cover
         pass
     return info

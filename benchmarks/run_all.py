@@ -9,9 +9,9 @@ exit status and one table of every goal found in the sections, with whether it i
 
 A goal is read from the sections' tables: a column whose header starts with "goal" holds
 "met" or "not met" for its row (or a "goal" column gives the goal and a "met" column the
-verdict). On a machine with a GPU (``jax.default_backend() == "gpu"``) the scripts record the
-backend and the card in their machine lines; run the suite there with ``--results`` pointing
-at a separate file to report the card's numbers apart.
+verdict). The scripts record the JAX backend and the device (the card's name on a GPU) in their
+machine lines; on a GPU run the suite with ``--results FILE`` (passed to every script as
+``JAXCELL_RESULTS``) to report the card's numbers apart from the CPU's.
 """
 
 import argparse
@@ -93,12 +93,27 @@ def summary(text: str, runs: list) -> str:
     return "\n".join(body)
 
 
+def place_summary(text: str, body: str) -> str:
+    """``text`` with its summary section replaced by ``body``, placed before the first other
+    marked section (at the end when there is none)."""
+    text = re.sub(rf"<!-- {SUMMARY}:start -->.*?<!-- {SUMMARY}:end -->\n*", "", text, flags=re.S)
+    block = f"<!-- {SUMMARY}:start -->\n{body.rstrip()}\n<!-- {SUMMARY}:end -->\n\n"
+    first = re.search(r"<!-- \S+:start -->", text)
+    if first is None:
+        return text.rstrip("\n") + "\n\n" + block
+    return text[: first.start()] + block + text[first.start():]
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="each script's --quick run; prints only")
     parser.add_argument("--only", nargs="+", choices=SCRIPTS, help="run these scripts only")
     parser.add_argument("--summary", action="store_true", help="only rebuild the summary section from RESULTS.md")
+    parser.add_argument("--results", help="write this results file instead of benchmarks/RESULTS.md (e.g. a GPU run's)")
     args = parser.parse_args(argv)
+    if args.results:
+        os.environ["JAXCELL_RESULTS"] = os.path.abspath(args.results)  # read by _common in every script
+        _common.RESULTS_PATH = os.environ["JAXCELL_RESULTS"]
     runs, failed = [], 0
     if not args.summary:
         for name in args.only or SCRIPTS:
@@ -110,16 +125,15 @@ def main(argv=None):
             runs.append([name, rc, f"{time.perf_counter() - start:.0f}"])
     if args.quick:
         return 1 if failed else 0
-    with open(_common.RESULTS_PATH, encoding="utf-8") as f:
-        text = f.read()
+    try:
+        with open(_common.RESULTS_PATH, encoding="utf-8") as f:
+            text = f.read()
+    except FileNotFoundError:
+        print(f"no results file {_common.RESULTS_PATH}: nothing to summarise", file=sys.stderr)
+        return 1
     body = summary(text, runs)
     print(body)
-    # the summary goes first: take it out and put it back right after the title
-    text = re.sub(rf"\n*<!-- {SUMMARY}:start -->.*?<!-- {SUMMARY}:end -->\n*", "\n\n", text, flags=re.S)
-    head, _, rest = text.partition("\n\n")
-    block = f"<!-- {SUMMARY}:start -->\n{body.rstrip()}\n<!-- {SUMMARY}:end -->"
-    intro, _, tail = rest.partition("\n\n")
-    _common.write_atomic(_common.RESULTS_PATH, f"{head}\n\n{intro}\n\n{block}\n\n{tail.lstrip()}")
+    _common.write_atomic(_common.RESULTS_PATH, place_summary(text, body))
     return 1 if failed else 0
 
 

@@ -3,8 +3,10 @@ tqdm bar on stderr, shown only when stderr is a terminal unless asked for; calle
 ``None`` show nothing."""
 
 import sys
+import typing
 
 
+@typing.final
 class ProgressBar:
     """``bar(done, total=None, **postfix)``: move the bar to ``done`` units; ``close()`` at the end."""
 
@@ -14,6 +16,8 @@ class ProgressBar:
         self._bar = tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True, leave=False)
 
     def __call__(self, done: int, total: int | None = None, **postfix) -> None:
+        if total is not None and self._bar.total != total:
+            self._bar.total = total  # a bound (e.g. the step limit) that the caller knows only now
         if postfix:
             self._bar.set_postfix(refresh=False, **postfix)
         self._bar.update(max(int(done) - self._bar.n, 0))

@@ -9,6 +9,22 @@ from ._atomic import atomic_path
 from ._atomic import write_text_atomic as _write_atomic
 
 
+def _check_output(option: str, path) -> None:
+    """An output file's folder must exist, and figures need matplotlib."""
+    from ._validate import ParameterError
+
+    if not path:
+        return
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ParameterError(f"{option} = {path!r}: folder {folder!r} does not exist")
+    if option != "--out":
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError as exc:
+            raise ParameterError(f"{option} needs matplotlib: pip install 'jaxcell[plot]'") from exc
+
+
 def _number(name, ok, bound):
     def parse(text):
         try:
@@ -303,7 +319,7 @@ def _cmd_fit(args) -> int:
     else:
         from ._progress import progress_bar
 
-        bar = progress_bar(unit="iteration", desc="fit")
+        bar = progress_bar(unit="iteration", desc="fit") if args.method == "lm" else None  # optimistix runs jitted whole
         try:
             res = fit_least_squares(residuals, values, free, method=args.method, bounds=bounds, throw=False, progress=bar)
         finally:
@@ -398,9 +414,11 @@ def _plot_residuals(path, time, before, after, added):
     ax.set_ylabel("residual (pN)")
     ax.legend()
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=120)
+    finally:
+        plt.close(fig)
 
 
 def _add_material_arguments(parser) -> None:
@@ -453,6 +471,8 @@ def _cmd_transit(args) -> int:
     capillary = args.capillary_radius if args.capillary_radius is not None else 1.5 * args.cell_radius
     from ._progress import progress_bar
 
+    for option in ("out", "plot", "snapshots", "animate"):  # fail now, not after the whole transit
+        _check_output(f"--{option}", getattr(args, option))
     bar = progress_bar(unit="step", desc="transit")
     try:
         res = transit(material, tension=args.gamma, pressure_drop=args.dp, capillary_radius=capillary, min_radius=args.rmin,

@@ -36,6 +36,7 @@ def run_notebook(monkeypatch, tmp_path):
     def run(name: str) -> dict:
         monkeypatch.setenv("JAXCELL_NOTEBOOK_SMALL", "1")
         monkeypatch.setenv("MPLBACKEND", "Agg")
+        monkeypatch.setenv("JAXCELL_REPO_ROOT", os.path.dirname(os.path.abspath(NOTEBOOKS)))  # the checkout
         monkeypatch.chdir(tmp_path)  # anything a notebook writes stays out of the checkout
         with open(os.path.join(NOTEBOOKS, name)) as f:
             cells = json.load(f)["cells"]

@@ -7,8 +7,7 @@ import os
 
 import pytest
 
-from conftest import NOTEBOOKS
-
+NOTEBOOKS = os.path.join(os.path.dirname(__file__), "..", "notebooks")
 EXPERIMENTS = {"aspiration.ipynb", "transit_sweeps.ipynb"}  # run by test_notebooks_experiments.py
 
 

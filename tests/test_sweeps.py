@@ -75,6 +75,10 @@ def test_a_store_opened_read_only_is_read_whole_and_left_untouched(tmp_path):
     assert (sorted(os.listdir(tmp_path)), open(path, "rb").read()) == before  # no journal files, no change
     with pytest.raises(ParameterError, match="does not exist"):
         ResultsStore.read_only(str(tmp_path / "nothing.sqlite"))
+    with ResultsStore(path, {"task": "square"}) as writer:  # a sweep still writing: read what is committed
+        writer.record({"x": 2.0}, result={"y": 4.0})
+        with ResultsStore.read_only(path) as reader:
+            assert [r["x"] for r in reader.table()] == [1.0, 2.0]
 
 
 @pytest.mark.parametrize("executor", [Loop(), Vmapped(chunk_size=2)], ids=["loop", "vmap"])

@@ -143,6 +143,9 @@ def test_the_transit_command_prints_one_json_object_and_rejects_bad_input(capsys
         assert key in out
     assert out["T_star"] == pytest.approx(out["transit_time_s"] * out["dp_eff_Pa"] / 1000.0, rel=1e-12)
     assert out["R_star"] == pytest.approx(0.8 / 0.3) and out["a_star"] == pytest.approx(20 / 0.3)
+    rc = main(["transit", "--snapshots", str(tmp_path / "missing" / "s.png")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--snapshots" in err[0] and "does not exist" in err[0]
     rc = main(["transit", "--rmin", "5", "--cell-radius", "4", "--capillary-radius", "4.5"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "min_radius" in err[0]

@@ -142,7 +142,7 @@ def transit_movie(out, quick):
     def wall(z):
         return np.asarray(surface.wall_radius(np.asarray(z, dtype=float)))
 
-    title = f"{label}: transit {r.transit_time_s:.3g} s"
+    title = f"{label}: transit {r.transit_time_s:.3g} s" if r.completed else f"{label}: the cell did not leave the constriction"
     snaps = transit_snapshots(os.path.join(out, "transit_snapshots.png"), r, wall, n=6, title=title)
     gif = transit_animation(os.path.join(out, "transit.gif"), r, wall, frames=60)
     return {"figure": [snaps, gif], "transit_time_s": r.transit_time_s, "completed": bool(r.completed), "steps": len(r.times) - 1}
@@ -155,19 +155,28 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("figures", nargs="*", help=f"which figures: {', '.join(FIGURES)} (default: all)")
     parser.add_argument("--quick", action="store_true", help="coarse meshes and a small transit (a smoke run)")
-    parser.add_argument("--out", default=os.path.join(HERE, "results"), help="folder for the images and the JSON")
+    parser.add_argument("--out", default=None,
+                        help="folder for the images and the JSON (default benchmarks/studies/results; with --quick a temporary folder)")
     args = parser.parse_args(argv)
     unknown = [f for f in args.figures if f not in FIGURES]
     if unknown:
         parser.error(f"figures = {unknown}: choose from {', '.join(FIGURES)}")
+    if args.out is None:  # a smoke run never replaces the committed full-run figures
+        import tempfile
+
+        args.out = tempfile.mkdtemp(prefix="thesis-figures-quick-") if args.quick else os.path.join(HERE, "results")
     enable_compilation_cache()
     os.makedirs(args.out, exist_ok=True)
     summary_path = os.path.join(args.out, "thesis_figures.json")
-    summary = json.load(open(summary_path)) if os.path.exists(summary_path) else {}
+    summary = {}
+    if os.path.exists(summary_path):
+        with open(summary_path) as f:
+            summary = json.load(f)
     for name in args.figures or list(FIGURES):
         start = time.perf_counter()
         result = FIGURES[name](args.out, args.quick)
         result["wall_s"] = round(time.perf_counter() - start, 1)
+        result["quick"] = bool(args.quick)
         result["figure"] = [os.path.relpath(p, args.out) for p in result["figure"]]
         summary[name] = result
         write_text_atomic(summary_path, json.dumps(summary, indent=1) + "\n")
@@ -175,6 +184,7 @@ def main(argv=None):
         if "runs" in result:
             brief["stiffness_pN_per_um"] = {k: round(v["stiffness_pN_per_um"], 1) for k, v in result["runs"].items()}
         print(name, json.dumps(brief), flush=True)
+    print("figures in", args.out)
 
 
 if __name__ == "__main__":

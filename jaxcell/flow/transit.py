@@ -110,7 +110,10 @@ def transit(
                               end_pressures={"inlet": dp, "outlet": 0.0}, viscosity=viscosity, mesh_motion=motion,
                               stop=stop, target_displacement=step, obstacle=surface, progress=progress)
     # the march records the surface nodes in increasing id order; the outline follows the chain
-    chain = np.searchsorted(np.unique(surface_nodes), surface_nodes)
+    recorded = np.unique(surface_nodes)
+    if h.surface.shape[1] != recorded.size:
+        raise RuntimeError(f"transit: the march recorded {h.surface.shape[1]} surface nodes, the layout has {recorded.size}")
+    chain = np.searchsorted(recorded, surface_nodes)
     front = h.surface[:, :, 1].max(axis=1)
     rear = h.surface[:, :, 1].min(axis=1)
     times = np.concatenate([[0.0], h.times])

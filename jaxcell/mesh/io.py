@@ -63,7 +63,11 @@ def read_mesh(path) -> Mesh:
 
 
 def write_mesh(mesh: Mesh, path, **kwargs) -> None:
-    """Write ``mesh`` with meshio (format from the file extension, or ``file_format=``)."""
+    """Write ``mesh`` with meshio (format from the file extension, or ``file_format=``),
+    atomically (a temporary file with the same extension, then a rename)."""
     import meshio
 
-    meshio.write(path, to_meshio(mesh), **kwargs)
+    from .._atomic import atomic_path
+
+    with atomic_path(path) as tmp:
+        meshio.write(tmp, to_meshio(mesh), **kwargs)

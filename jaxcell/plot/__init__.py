@@ -1,7 +1,9 @@
-"""Matplotlib figures (an edge module: the core never imports it). Each function writes a PNG
-atomically and returns its path."""
+"""Matplotlib figures (an edge module: the core never imports it). Each function writes its
+image (PNG; the transit animation a GIF) atomically and returns its path."""
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
@@ -17,12 +19,24 @@ def _pyplot():
     return plt
 
 
+def _check_path(path: str, ext: str) -> None:
+    from .._validate import ParameterError
+
+    if not str(path).lower().endswith(ext):
+        raise ParameterError(f"path = {path!r}: the figure is written as {ext}; name the file *{ext}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ParameterError(f"path = {path!r}: folder {folder!r} does not exist")
+
+
 def _save(fig, path: str) -> str:
+    plt = _pyplot()
     try:
+        _check_path(path, ".png")
         with atomic_path(path, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=130, bbox_inches="tight")
     finally:
-        fig.clf()
+        plt.close(fig)
     return path
 
 
@@ -150,6 +164,8 @@ def mesh_figure(path: str, meshes: dict, *, obstacles=(), window=None, mirror: b
             pts = jnp.asarray(np.stack([rr, zz], axis=-1))
             for ob in obstacles:
                 d = np.asarray(ob.signed_distance(pts))
+                if d.min() >= 0.0:  # the obstacle lies outside the window
+                    continue
                 ax.contourf(rr, zz, d, levels=[d.min() - 1.0, 0.0], colors="0.6")
                 if mirror:
                     ax.contourf(-rr, zz, d, levels=[d.min() - 1.0, 0.0], colors="0.6")
@@ -188,6 +204,9 @@ def _transit_frame(ax, result, wall, k, r_wall_max):
 def transit_snapshots(path: str, result, wall, *, n: int = 6, title: str = "") -> str:
     """``n`` snapshots of a transit (``flow.transit.TransitResult``) at equal steps of the cell's
     centre position, one row each; ``wall(z)`` gives the capillary wall's radius (um)."""
+    from .._validate import check_integer
+
+    check_integer("n", n, 1)
     plt = _pyplot()
     centre = 0.5 * (np.asarray(result.front_z) + np.asarray(result.rear_z))
     frames = [int(np.argmin(np.abs(centre - c))) for c in np.linspace(centre[0], centre[-1], n)]
@@ -203,10 +222,16 @@ def transit_snapshots(path: str, result, wall, *, n: int = 6, title: str = "") -
 
 
 def transit_animation(path: str, result, wall, *, frames: int = 60, fps: int = 12) -> str:
-    """An animated GIF of a transit: ``frames`` frames at equal time intervals (needs Pillow,
-    which matplotlib depends on); written atomically; returns the path."""
+    """An animated GIF of a transit: up to ``frames`` frames at equal time intervals (fewer when
+    the transit took fewer steps; needs Pillow, which matplotlib depends on); written atomically;
+    returns the path."""
     from matplotlib.animation import FuncAnimation, PillowWriter
 
+    from .._validate import check_integer
+
+    check_integer("frames", frames, 1)
+    check_integer("fps", fps, 1)
+    _check_path(path, ".gif")
     plt = _pyplot()
     times = np.asarray(result.times)
     picks = np.unique(np.searchsorted(times, np.linspace(times[0], times[-1], frames)).clip(0, len(times) - 1))

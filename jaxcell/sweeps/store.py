@@ -14,6 +14,7 @@ import json
 import os
 import sqlite3
 import time
+import typing
 
 from .._validate import ParameterError
 
@@ -36,13 +37,14 @@ def case_key(params: dict) -> str:
     return json.dumps({k: float(v) for k, v in sorted(params.items())}, sort_keys=True)
 
 
+@typing.final
 class ResultsStore:
     """The results of one sweep in the SQLite file ``path``. ``description`` (a JSON-able dict:
     the task and its fixed settings) is written on creation and checked on every reopen, so a
     store is never resumed with a different sweep."""
 
     def __init__(self, path: str, description: dict):
-        self.path = os.fspath(path)
+        self.path, self._read_only = os.fspath(path), False
         directory = os.path.dirname(os.path.abspath(self.path))
         if not os.path.isdir(directory):
             raise ParameterError(f"store = {self.path!r}: folder {directory!r} does not exist")
@@ -62,16 +64,17 @@ class ResultsStore:
 
     @classmethod
     def read_only(cls, path: str) -> "ResultsStore":
-        """Open an existing store to read it, whatever sweep made it: nothing is written and no
-        journal files are created (a store without a write-ahead log is opened as immutable;
-        one whose sweep may still be running, in SQLite's read-only mode)."""
-        import urllib.parse
+        """Open an existing store to read it, whatever sweep made it: nothing is written. A store
+        with no write-ahead log beside it (no sweep has it open) is opened as immutable, so no
+        journal files are created; one with a log (a sweep may be writing it) in SQLite's
+        read-only mode, which sees the rows committed so far."""
+        import pathlib
 
         path = os.fspath(path)
         if not os.path.isfile(path):
             raise ParameterError(f"store = {path!r} does not exist")
         live = os.path.exists(path + "-wal")
-        uri = f"file:{urllib.parse.quote(os.path.abspath(path))}?" + ("mode=ro" if live else "immutable=1")
+        uri = pathlib.Path(os.path.abspath(path)).as_uri() + ("?mode=ro" if live else "?immutable=1")
         self = cls.__new__(cls)
         self.path, self._read_only = path, True
         self._db = sqlite3.connect(uri, uri=True, timeout=60.0, isolation_level=None)
@@ -94,7 +97,7 @@ class ResultsStore:
 
     def record(self, params: dict, *, result: dict | None = None, error: str | None = None, seconds: float = 0.0) -> None:
         """Write one finished (``result``) or failed (``error``) case, atomically."""
-        if getattr(self, "_read_only", False):
+        if self._read_only:
             raise ParameterError(f"store = {self.path!r} was opened read-only: it cannot record cases")
         if (result is None) == (error is None):
             raise ValueError("record: give exactly one of result and error")

@@ -128,10 +128,12 @@ class IndentationSweep(AbstractBatchedTask):
 
     def _depths(self) -> np.ndarray:
         """Probe depth (um) at the report times: the same for every case (kept once per task)."""
-        key = (self.depth, self.speed, self.outputs)
+        key = (float(self.depth), float(self.speed), int(self.outputs))
         if key not in _DEPTHS:
             program, times = self._times()
-            _DEPTHS[key] = np.asarray(jax.vmap(program)(jnp.asarray(times)))
+            depths = np.array(jax.vmap(program)(jnp.asarray(times)))
+            depths.setflags(write=False)  # shared by every row
+            _DEPTHS[key] = depths
         return _DEPTHS[key]
 
     def row_result(self, results: dict, i: int) -> dict:
