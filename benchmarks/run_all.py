@@ -75,7 +75,7 @@ def goals(text: str) -> list:
                         continue
                     # the row's label and the measured figures: ratios, wall times, exponents (else the
                     # column just before the goal)
-                    keys = [k for k, h in enumerate(header) if k != col and re.search(r"^ratio$|wall|\(s\)|exponent", h)]
+                    keys = [k for k, h in enumerate(header) if k != col and re.search(r"^ratio($| peer)|wall|\(s\)|exponent", h)]
                     shown = sorted({0, *(keys or [max(col - 1, 0)])})
                     measured = "; ".join(f"{header[k]} {row[k]}" for k in shown)
                     out.append([name, title, goal, measured, verdict.strip("* ")])
