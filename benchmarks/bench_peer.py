@@ -429,6 +429,17 @@ def _timing_row(s, n, it_j, it_p) -> list:
     ]
 
 
+def _print_size(s, n, unit) -> None:
+    """One progress line: the agreement and the time per ``unit`` (``n`` of them) of both codes."""
+    t = s["timings"]
+    print(
+        f"  {s['n_dofs']} unknowns, {n} {unit}s: max rel. force difference {s['max_rel_force']:.2e} "
+        f"(max |du| {s['max_abs_u']:.1e} um); per {unit} jaxcell {_common.fmt_timing_ms(_scaled(t['jaxcell'], 1 / n))} ms, "
+        f"peer {_common.fmt_timing_ms(_scaled(t['peer'], 1 / n))} ms, ratio {t['peer'].median / t['jaxcell'].median:.2f}",
+        flush=True,
+    )
+
+
 def _scaled(t, factor):
     return _common.Timing(tuple(v * factor for v in t.samples))
 
@@ -458,28 +469,16 @@ def main(argv=None) -> int:
     for r in args.refinements:
         print(f"refinement {r} ...", flush=True)
         s = bench_size(r, args.loads, args.repeats, args.warmup, not args.no_grad)
-        t = s["timings"]
         ok &= s["max_rel_force"] <= AGREEMENT
-        print(
-            f"  {s['n_dofs']} unknowns: max rel. force difference {s['max_rel_force']:.2e} "
-            f"(max |du| {s['max_abs_u']:.1e} um); per load step jaxcell {_common.fmt_timing_ms(_scaled(t['jaxcell'], 1 / s['n_loads']))} ms, "
-            f"peer {_common.fmt_timing_ms(_scaled(t['peer'], 1 / s['n_loads']))} ms, ratio {t['peer'].median / t['jaxcell'].median:.2f}",
-            flush=True,
-        )
+        _print_size(s, s["n_loads"], "load step")
         sizes.append(s)
     relax = []
     if not args.no_relaxation:
         for r in args.refinements:
             print(f"relaxation, refinement {r} ...", flush=True)
             s = bench_relaxation(r, args.repeats, args.warmup)
-            t = s["timings"]
             ok &= s["max_rel_force"] <= AGREEMENT
-            print(
-                f"  {s['n_dofs']} unknowns, {s['steps']} time steps: max rel. force difference {s['max_rel_force']:.2e} "
-                f"(max |du| {s['max_abs_u']:.1e} um); per time step jaxcell {_common.fmt_timing_ms(_scaled(t['jaxcell'], 1 / s['steps']))} ms, "
-                f"peer {_common.fmt_timing_ms(_scaled(t['peer'], 1 / s['steps']))} ms, ratio {t['peer'].median / t['jaxcell'].median:.2f}",
-                flush=True,
-            )
+            _print_size(s, s["steps"], "time step")
             relax.append(s)
     report = render(sizes, info, args, relax)
     print()
