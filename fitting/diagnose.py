@@ -4,7 +4,8 @@ or structure, try the effects the model lacks, add the one that explains the res
 Candidates are extensions of the jaxcell model (``fitting.model``): material ones (a parallel
 spring, a strain-stiffening Gent network, a second relaxation mode, a stiff nucleus, cortical
 tension that rises with the surface dilation) and instrument ones (contact-point offset, force
-baseline offset and tilt, viscous drag on the probe, probe compliance). Each is scored by the Bayesian information
+baseline offset and tilt, a baseline drifting in time, viscous drag on the probe, probe
+compliance). Each is scored by the Bayesian information
 criterion and by a block cross-validation error: the curve is cut into ``folds`` contiguous
 blocks, and each block is predicted from a fit to the others (one Gauss-Newton step from the
 full fit, which is exact for a linear model and close for a converged nonlinear one). An effect
@@ -35,6 +36,7 @@ CANDIDATES = {
     "area_dilation_tension": ("area_dilation", ("area_modulus",)),
     "contact_offset": (None, ("contact_offset",)),
     "force_baseline": (None, ("force_offset", "force_tilt")),
+    "baseline_drift": (None, ("force_drift",)),
     "probe_drag": (None, ("drag",)),
     "probe_compliance": (None, ("compliance",)),
 }

@@ -19,14 +19,20 @@ import numpy as np
 
 from jaxcell import ParameterError
 
-CHI2_1_95 = 3.841458820694124  # 95% quantile of chi-squared with one degree of freedom
+def t_quantile_95(dof: int) -> float:
+    """The two-sided 95% quantile of Student's t with ``dof`` degrees of freedom: the
+    interval factor when the noise variance is estimated from the residuals (m - k degrees
+    of freedom), 2.069 for 25 points and 2 parameters against the normal 1.960."""
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof))
 
 
 @dataclasses.dataclass(frozen=True)
 class FitResult:
     values: dict  # fitted values of all parameters (fixed and tied ones included)
     stderr: dict  # standard errors of the free parameters (delta method through the transform)
-    ci95: dict  # (low, high) 95% Wald intervals of the free parameters, symmetric in the fitted coordinate
+    ci95: dict  # (low, high) 95% Wald intervals (Student's t, m - k dof) of the free parameters, symmetric in the fitted coordinate
     correlation: np.ndarray  # (k, k) between the free parameters, in the order of ``free``
     free: tuple
     rmse: float  # root-mean-square residual at the optimum
@@ -245,9 +251,9 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}
     dvalue = [float(jax.grad(lambda t, i=i: coords.value(i, t))(jnp.asarray(theta[i]))) for i in range(k)]
     stderr = {n: abs(dvalue[i]) * sd_theta[i] for i, n in enumerate(coords.free)}
-    ci95 = {}
+    ci95, t95 = {}, t_quantile_95(dof)
     for i, n in enumerate(coords.free):
-        lo, hi = (float(coords.value(i, jnp.asarray(theta[i] + s * 1.959963984540054 * sd_theta[i]))) for s in (-1.0, 1.0))
+        lo, hi = (float(coords.value(i, jnp.asarray(theta[i] + s * t95 * sd_theta[i]))) for s in (-1.0, 1.0))
         ci95[n] = (min(lo, hi), max(lo, hi))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov_theta / np.outer(sd_theta, sd_theta)
@@ -371,7 +377,7 @@ class Profile:
     name: str
     values: np.ndarray
     cost: np.ndarray  # sum of squared residuals, re-minimised over the others
-    threshold: float  # cost_min + chi2(1, 0.95) sigma^2: the likelihood-ratio 95% level
+    threshold: float  # cost_min + F(1, m - k; 0.95) sigma^2 (= t^2 sigma^2): the likelihood-ratio 95% level
     ci95: tuple  # where the profile crosses the threshold (nan where it does not within the grid)
 
 
@@ -399,7 +405,8 @@ def profile(residuals, result: FitResult, name: str, values, *, tied=None, bound
             else:
                 r = np.asarray(residuals({k: jnp.asarray(v) for k, v in {**start, **_tied(tied, start)}.items()}))
                 costs[j] = float(r @ r)
-    threshold = result.cost + CHI2_1_95 * result.noise**2
+    # the likelihood-ratio level with the noise estimated from the fit: F(1, m - k) = t^2
+    threshold = result.cost + t_quantile_95(max(result.residuals.size - len(result.free), 1)) ** 2 * result.noise**2
     return Profile(name, values, costs, threshold, _crossings(values, costs, threshold, result.values[name]))
 
 

@@ -32,11 +32,12 @@ PARAMETERS = {
 
 #: Instrument effects, any model (all zero by default; may be negative, fit them unbounded):
 #: the true contact lies ``contact_offset`` (um) before the detected one; the force carries a
-#: residual baseline ``force_offset`` (pN) + ``force_tilt`` (pN/um) x depth; the probe feels a
+#: residual baseline ``force_offset`` (pN) + ``force_tilt`` (pN/um) x depth, and it drifts by
+#: ``force_drift`` (pN/s) x the time since the curve's first point; the probe feels a
 #: viscous drag ``drag`` (pN s/um) x its speed; the probe (or the cantilever, if its spring
 #: constant is off) gives way by ``compliance`` (um/pN) x the measured force, so the cell is
 #: indented by the measured depth minus that.
-INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "drag": 0.0, "compliance": 0.0}
+INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "force_drift": 0.0, "drag": 0.0, "compliance": 0.0}
 
 
 #: Extensions of the Maxwell cell (the diagnosis candidates), each a real change of the jaxcell
@@ -197,7 +198,8 @@ class IndentationModel:
             )
             # A run that fails (e.g. at an optimiser's trial point) gives non-finite forces, which
             # the optimisers reject; jaxcell itself never returns them.
-            force = res.force_pN + v["force_offset"] + v["force_tilt"] * measured_depth + v["drag"] * speed
+            baseline = v["force_offset"] + v["force_tilt"] * measured_depth + v["force_drift"] * times
+            force = res.force_pN + baseline + v["drag"] * speed
             return jnp.where(res.result == RESULTS.successful._value, force, jnp.nan)
 
         return simulate

@@ -443,7 +443,8 @@ def _add_fit_arguments(parser) -> None:
     """Options shared by ``fit`` and ``diagnose``: the model, its parameters, the geometry."""
     parser.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
     parser.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu); besides the model's, "
-                        "the instrument effects contact_offset (um), force_offset (pN), force_tilt (pN/um), drag (pN s/um)")
+                        "the instrument effects contact_offset (um), force_offset (pN), force_tilt (pN/um), force_drift (pN/s), "
+                        "drag (pN s/um), compliance (um/pN)")
     parser.add_argument("--fix", default="", help="fixed values, e.g. gamma=31,cell_radius=4")
     parser.add_argument("--start", default="", help="initial values of free parameters, e.g. G=100,mu=20")
     parser.add_argument("--cell-radius", type=_positive("cell radius"), default=None, help="um (default: the file's cell_radius_um, else 4)")

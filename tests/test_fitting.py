@@ -257,20 +257,21 @@ def test_real_file_cycle_segment_selection():
 
 
 def test_instrument_effects_in_the_model():
-    """The instrument parameters of ``IndentationModel``: a force offset and tilt and a probe
-    drag add exactly F0 + F1 depth + c v (v from the sampled depth, 5.1 um/s in loading); a
-    contact offset d0 equals simulating the depth d + d0 (to 1e-9 pN)."""
+    """The instrument parameters of ``IndentationModel``: a force offset, tilt and drift and a
+    probe drag add exactly F0 + F1 depth + F2 (t - t_0) + c v (v from the sampled depth,
+    5.1 um/s in loading; the curve starts at t_0 = 0.3 s); a contact offset d0 equals
+    simulating the depth d + d0 (to 1e-9 pN)."""
     from fitting.model import IndentationModel
 
-    t = np.linspace(0.0, 1.0 / 5.1, 9)
-    depth = 5.1 * t
+    t = 0.3 + np.linspace(0.0, 1.0 / 5.1, 9)
+    depth = 5.1 * (t - 0.3)
     curve = ForceCurve(t, depth, np.zeros_like(t))
     model = IndentationModel(refinement=2)
     base = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
     plain = np.asarray(model.simulator(curve, base)(base))
-    extra = {**base, "force_offset": 7.0, "force_tilt": -3.0, "drag": 2.0}
+    extra = {**base, "force_offset": 7.0, "force_tilt": -3.0, "force_drift": 4.0, "drag": 2.0}
     with_instrument = np.asarray(model.simulator(curve, extra)(extra))
-    np.testing.assert_allclose(with_instrument - plain, 7.0 - 3.0 * depth + 2.0 * 5.1, atol=1e-9)
+    np.testing.assert_allclose(with_instrument - plain, 7.0 - 3.0 * depth + 4.0 * (t - 0.3) + 2.0 * 5.1, atol=1e-9)
     shifted = {**base, "contact_offset": 0.1}
     a = np.asarray(model.simulator(curve, shifted)(shifted))
     b = np.asarray(model.simulator(ForceCurve(t, depth + 0.1, np.zeros_like(t)), base)(base))
@@ -278,3 +279,34 @@ def test_instrument_effects_in_the_model():
     np.testing.assert_allclose(a, b, atol=1e-9)
     with pytest.raises(ParameterError, match="unknown parameter"):
         model.simulator(curve, {"E": 1.0})
+
+
+def test_intervals_use_students_t_and_cover_at_95_percent():
+    """The noise is estimated from the residuals, so the 95% interval factor is Student's t
+    with m - k degrees of freedom: a straight line through 4 points (2 dof, t = 4.303 against
+    the normal 1.960) fitted to 400 noise draws covers the true slope in 95% of them (within
+    0.035, 3 binomial standard deviations); the normal factor would cover about 81%."""
+    from fitting.fit import t_quantile_95
+
+    p = 0.975  # closed form of t's quantile at 2 dof: (2p - 1) / sqrt(2 p (1 - p))
+    assert t_quantile_95(2) == pytest.approx((2 * p - 1) / np.sqrt(2 * p * (1 - p)), rel=1e-12)
+    assert t_quantile_95(10**6) == pytest.approx(1.959963984540054, rel=1e-5)
+    from fitting import CompiledResiduals
+
+    x = jnp.asarray([0.0, 1.0, 2.0, 3.0])
+    names = [f"y{i}" for i in range(4)]
+    line = CompiledResiduals(lambda v: v["a"] * x + v["b"] - jnp.stack([v[n] for n in names]),
+                             {"a": 1.0, "b": 0.0, **{n: 0.0 for n in names}})
+    rng = np.random.default_rng(7)
+    covered = normal_covered = 0
+    reps = 400
+    for _ in range(reps):
+        y = 2.0 * np.asarray(x) + 0.7 + 0.1 * rng.standard_normal(4)
+        start = {"a": 1.0, "b": 0.0, **{n: float(v) for n, v in zip(names, y)}}
+        fit = fit_least_squares(line, start, ("a", "b"), bounds={"a": (None, None), "b": (None, None)})
+        lo, hi = fit.ci95["a"]
+        covered += lo <= 2.0 <= hi
+        normal_covered += abs(fit.values["a"] - 2.0) <= 1.959963984540054 * fit.stderr["a"]
+    print(f"coverage: Student's t {covered / reps:.3f}, normal {normal_covered / reps:.3f}")
+    assert abs(covered / reps - 0.95) < 0.035
+    assert normal_covered / reps < 0.88

@@ -2,6 +2,7 @@
 
     python benchmarks/studies/recovery.py seeds [N]      # 20 noise seeds at (185 Pa, 31 Pa s)
     python benchmarks/studies/recovery.py table-iv       # Table IV's other two activation levels
+    python benchmarks/studies/recovery.py coverage       # the seeds' acceptance counts from the stored fits
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -19,6 +20,7 @@ import time
 import numpy as np
 
 from fitting import ForceCurve, fit_least_squares, fit_multistart
+from fitting.fit import t_quantile_95
 from fitting.model import IndentationModel
 from jaxcell._atomic import write_text_atomic
 from jaxcell._config import enable_compilation_cache
@@ -56,6 +58,7 @@ def truth_curve(G, mu, gamma=31.0):
 
 def _record(res, truth, seed, fit, wall):
     rec = {"seed": seed, "fit": fit, "truth": truth, "values": res.values, "ci95": {k: list(v) for k, v in res.ci95.items()},
+           "ci95_quantile": t_quantile_95(res.residuals.size - len(res.free)),
            "corr_G_mu": float(res.correlation[0, 1]) if len(res.free) == 2 else None, "rmse_pN": res.rmse,
            "iterations": res.iterations, "wall_s": wall}
     rec["within_3pct"] = all(abs(res.values[k] / truth[k] - 1.0) <= 0.03 for k in truth)
@@ -63,14 +66,48 @@ def _record(res, truth, seed, fit, wall):
     return rec
 
 
-def _in_joint_region(rec, truth, chi2_2_95=5.991464547107979):
-    """Whether the truth lies in the joint 95% (chi-squared, 2 dof) region of the Laplace
-    approximation, rebuilt in log space from the stored intervals and correlation."""
-    sd = np.array([(np.log(rec["ci95"][k][1]) - np.log(rec["ci95"][k][0])) / (2 * 1.959963984540054) for k in ("G", "mu")])
+_NORMAL_95 = 1.959963984540054  # the quantile of records written before the intervals used Student's t
+
+
+def _log_sd(rec, k):
+    lo, hi = rec["ci95"][k]
+    return (np.log(hi) - np.log(lo)) / (2.0 * rec.get("ci95_quantile", _NORMAL_95))
+
+
+def _covers(rec, truth, quantile):
+    """Whether each parameter's interval at ``quantile`` (symmetric in log space, rebuilt from
+    the stored interval and its quantile) holds the truth."""
+    return {k: bool(abs(np.log(v / rec["values"][k])) <= quantile * _log_sd(rec, k)) for k, v in truth.items()}
+
+
+def _in_joint_region(rec, truth, level):
+    """Whether the truth lies in the joint 95% region of the Laplace approximation, rebuilt in
+    log space from the stored intervals and correlation; ``level`` is chi2(2) (known noise) or
+    2 F(2, m - 2) (noise estimated from the fit)."""
+    sd = np.array([_log_sd(rec, k) for k in ("G", "mu")])
     c = rec["corr_G_mu"]
     cov = np.array([[1.0, c], [c, 1.0]]) * np.outer(sd, sd)
     d = np.log([truth["G"] / rec["values"]["G"], truth["mu"] / rec["values"]["mu"]])
-    return bool(d @ np.linalg.solve(cov, d) <= chi2_2_95)
+    return bool(d @ np.linalg.solve(cov, d) <= level)
+
+
+def coverage(records, G=185.0, mu=31.0) -> dict:
+    """The acceptance counts over ``records`` with normal and with Student-t (m - 2 dof)
+    quantiles; the fits are the same, only the interval factor differs."""
+    from scipy.stats import chi2, f
+
+    truth = {"G": G, "mu": mu}
+    dof = POINTS - 2
+    out = {"seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records)}
+    for name, q, level in (("normal", _NORMAL_95, chi2.ppf(0.95, 2)), ("student_t", t_quantile_95(dof), 2.0 * f.ppf(0.95, 2, dof))):
+        cov = [_covers(r, truth, q) for r in records]
+        out[name] = {
+            "quantile": q,
+            "within_3pct_and_truth_in_ci95": sum(r["within_3pct"] and all(c.values()) for r, c in zip(records, cov)),
+            "truth_in_ci95_per_parameter": {k: sum(c[k] for c in cov) for k in truth},
+            "truth_in_joint_95_region": sum(_in_joint_region(r, truth, level) for r in records),
+        }
+    return out
 
 
 def seeds(n=20, G=185.0, mu=31.0):
@@ -101,11 +138,7 @@ def seeds(n=20, G=185.0, mu=31.0):
         _save(path, records)
         print(json.dumps(rec), flush=True)
         start.update({k: res.values[k] for k in ("G", "mu")})
-    ok = sum(r["within_3pct"] and r["truth_in_ci95"] for r in records)
-    per = {k: sum(r["ci95"][k][0] <= v <= r["ci95"][k][1] for r in records) for k, v in (("G", G), ("mu", mu))}
-    print(json.dumps({"seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
-                      "within_3pct_and_truth_in_ci95": ok, "truth_in_ci95_per_parameter": per,
-                      "truth_in_joint_95_region": sum(_in_joint_region(r, {"G": G, "mu": mu}) for r in records)}), flush=True)
+    print(json.dumps(coverage(records, G, mu)), flush=True)
     # The discretisation bias: the same fit to the noise-free finer-mesh curve.
     bias_path = os.path.join(HERE, "results", "recovery_bias.json")
     if not os.path.exists(bias_path):
@@ -164,5 +197,7 @@ if __name__ == "__main__":
         seeds(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
     elif what == "table-iv":
         table_iv()
+    elif what == "coverage":
+        print(json.dumps(coverage(_load(os.path.join(HERE, "results", "recovery_seeds.json"))), indent=1))
     else:
-        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds or table-iv")
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv or coverage")
