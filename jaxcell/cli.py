@@ -363,8 +363,9 @@ def _cmd_diagnose(args) -> int:
     curves = [c for c, _ in loaded]
     model, values, free, probe_info = _fit_setup(args, curves[0])
     noise = [p.noise_pN if p is not None else 1.0 for _, p in loaded] if len(curves) > 1 else None
-    progress = (lambda msg: print(msg, file=sys.stderr, flush=True)) if sys.stderr.isatty() else None
-    d = diagnose(curves, model=model, values=values, free=free, noise=noise, candidates=args.candidates, progress=progress)
+    progress = (lambda msg: print(msg, file=sys.stderr, flush=True)) if (args.verbose or sys.stderr.isatty()) else None
+    d = diagnose(curves, model=model, values=values, free=free, noise=noise, candidates=args.candidates, progress=progress,
+                 mesh_correction=not args.no_mesh_correction)
     out = {"data": [os.path.basename(p) for p in args.data], "model": args.model, **probe_info,
            **d.to_json(scale=float(max(np.max(np.abs(c.force_pN)) for c in curves)))}
     if args.report:
@@ -439,7 +440,7 @@ def _add_run_arguments(parser, *, refinement, json_help, out_help) -> None:
     parser.add_argument("--plot", help="draw the curve into this PNG file (needs matplotlib)")
 
 
-def _add_fit_arguments(parser) -> None:
+def _add_fit_arguments(parser, *, refinement=3, max_depth_step=0.02) -> None:
     """Options shared by ``fit`` and ``diagnose``: the model, its parameters, the geometry."""
     parser.add_argument("--model", choices=("maxwell", "standard-solid", "newtonian"), default="maxwell")
     parser.add_argument("--free", default="G,mu", help="parameters to fit, comma-separated (default G,mu); besides the model's, "
@@ -457,10 +458,11 @@ def _add_fit_arguments(parser) -> None:
     parser.add_argument("--layer-thickness", type=_positive("layer thickness"), default=None,
                         help="indent a layer of this thickness (um) bonded to a slide, e.g. a tissue section, instead of a cell")
     parser.add_argument("--points", type=_positive_int("points"), default=40, help="resample the curve to this many points (default 40)")
-    parser.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.02, help="largest probe travel per time step, um (default 0.02)")
+    parser.add_argument("--max-depth-step", type=_positive("max depth step"), default=max_depth_step,
+                        help=f"largest probe travel per time step, um (default {max_depth_step})")
     parser.add_argument("--starts", type=_positive_int("starts"), default=1, help="multi-start: number of starting points (default 1)")
     parser.add_argument("--method", choices=("lm", "optimistix"), default="lm", help="Levenberg-Marquardt implementation (default lm)")
-    parser.add_argument("--refinement", type=_positive_int("refinement"), default=3, help="mesh refinement level (default 3)")
+    parser.add_argument("--refinement", type=_positive_int("refinement"), default=refinement, help=f"mesh refinement level (default {refinement})")
 
 
 def _cmd_transit(args) -> int:
@@ -677,11 +679,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     diag = sub.add_parser("diagnose", help="fit, test the residual for structure, add the missing effect, report before and after")
     diag.add_argument("data", nargs="+", help="one or more curves (CSV or instrument files), fitted jointly")
-    _add_fit_arguments(diag)
+    # The settings of the diagnosis study (benchmarks/studies/diagnosis.py): refinement 2 with
+    # 0.04 um probe steps, mesh-corrected from refinement 3 with 0.02 um.
+    _add_fit_arguments(diag, refinement=2, max_depth_step=0.04)
     diag.add_argument("--json", action="store_true", help="print one JSON object (before, after, added, candidates, ...)")
     diag.add_argument("--report", help="write diagnosis.json, residuals.csv and residuals.png into this folder")
     diag.add_argument("--candidates", type=_candidate_list, default=None,
                       help="comma-separated effects to try (default: all of fitting.diagnose.CANDIDATES)")
+    diag.add_argument("--no-mesh-correction", action="store_true",
+                      help="do not correct the fit mesh's discretisation error by the mesh one level finer")
+    diag.add_argument("--verbose", action="store_true", help="report each fit on stderr (default: only when stderr is a terminal)")
     diag.set_defaults(func=_cmd_diagnose)
     return parser
 

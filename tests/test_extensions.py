@@ -249,3 +249,47 @@ def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
     assert d.mesh_correction is not None and np.all(np.isfinite(d.mesh_correction))
     assert np.max(np.abs(d.mesh_correction)) > 0.0
     assert d.to_json()["after"]["rmse_pN"] > 0.0
+
+
+def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_path, capsys):
+    """``jaxcell diagnose FILE --json --report DIR`` on a CSV with a hidden baseline drift
+    (150 pN/s: 59 pN, 7% of the peak, by the end of the 0.39 s cycle) simulated on the fit's
+    own mesh (refinement 1) with 1% noise, told nothing but the candidates to try: one JSON
+    object with before, after, added and candidates; the drift is added, not the probe drag,
+    and the RMSE falls by more than half; the report folder holds the JSON, the residuals CSV
+    and the plot. A bad file exits 2 with one line."""
+    import json
+    import os
+    import time
+
+    from fitting import ForceCurve, write_csv
+    from fitting.model import IndentationModel
+    from jaxcell.cli import main
+
+    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    model = IndentationModel(refinement=1, max_depth_step=0.1)
+    v = {**model.defaults(), "G": 185.0, "mu": 31.0, "force_drift": 150.0}
+    force = np.asarray(model.simulator(ForceCurve(t, depth, np.zeros_like(t)), v)(v))
+    noisy = force + 0.01 * force.max() * np.random.default_rng(3).standard_normal(t.size)
+    path = tmp_path / "hidden.csv"
+    write_csv(ForceCurve(t, depth, noisy, {"probe": "flat", "cell_radius_um": 4.0}), path)
+    report = tmp_path / "report"
+    t0 = time.perf_counter()
+    code = main(["diagnose", str(path), "--refinement", "1", "--max-depth-step", "0.1", "--start", "G=150,mu=40",
+                 "--candidates", "baseline_drift,probe_drag", "--no-mesh-correction", "--json", "--report", str(report)])
+    out = json.loads(capsys.readouterr().out)
+    with capsys.disabled():
+        print(out["added"], out["before"]["rmse_pN"], out["after"]["rmse_pN"], [(c["name"], c["delta_bic"]) for c in out["candidates"]],
+              f"{time.perf_counter() - t0:.0f} s")
+    assert code == 0
+    assert {"before", "after", "added", "candidates"} <= set(out)
+    assert out["added"][:1] == ["baseline_drift"]
+    assert out["after"]["rmse_pN"] < 0.5 * out["before"]["rmse_pN"]
+    assert {c["name"] for c in out["candidates"]} == {"baseline_drift", "probe_drag"}
+    assert sorted(os.listdir(report)) == ["diagnosis.json", "residuals.csv", "residuals.png"]
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,force_pN\n0,1\n1,2\n2,3\n")
+    assert main(["diagnose", str(bad), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "depth_um" in err[0]
