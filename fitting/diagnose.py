@@ -6,9 +6,14 @@ spring, a strain-stiffening Gent network, a second relaxation mode, a stiff nucl
 tension that rises with the surface dilation) and instrument ones (contact-point offset, force
 baseline offset and tilt, a baseline drifting in time, viscous drag on the probe, probe
 compliance). Each is scored by the Bayesian information
-criterion and by a block cross-validation error: the curve is cut into ``folds`` contiguous
-blocks, and each block is predicted from a fit to the others (one Gauss-Newton step from the
-full fit, which is exact for a linear model and close for a converged nonlinear one). An effect
+criterion and by a cross-validation error: the points are dealt into ``folds`` interleaved
+folds (every fourth point), and each fold is predicted from a fit to the others (one
+Gauss-Newton step from the full fit, which is exact for a linear model and close for a
+converged nonlinear one). Contiguous blocks would each remove a whole phase of the cycle
+(the loading, the hold), so that the parameters tied to that phase are left free and the
+score measures their extrapolation rather than the prediction error: in the diagnosis
+study a hidden force baseline lowered the BIC by 29 and was refused by block
+cross-validation. An effect
 is added when it lowers the BIC by more than ``bic_threshold`` (10: very strong evidence) and
 the cross-validation error too; the loop stops when no candidate does. The residual
 statistics (``fitting.residuals``) say whether what is left is noise or structure, and where
@@ -102,14 +107,21 @@ def bic(res: FitResult) -> float:
     return float(n * np.log(max(res.cost, 1e-300) / n) + k * np.log(n))
 
 
-def cv_rmse(res: FitResult, folds: int = 4) -> float:
-    """Block cross-validation RMSE (pN), each block predicted after one Gauss-Newton step of a
-    fit to the other blocks, started from the full fit (``res.jacobian`` in the fitted
-    coordinates)."""
+def cv_rmse(res: FitResult, folds: int = 4, scheme: str = "interleaved") -> float:
+    """Cross-validation RMSE (pN), each fold predicted after one Gauss-Newton step of a fit to
+    the other folds, started from the full fit (``res.jacobian`` in the fitted coordinates).
+    ``scheme``: ``"interleaved"`` (point i in fold i mod ``folds``) or ``"blocks"``
+    (contiguous blocks)."""
     r, J = np.asarray(res.residuals), np.asarray(res.jacobian)
     n = r.size
+    if scheme == "interleaved":
+        parts = [np.arange(i, n, folds) for i in range(folds)]
+    elif scheme == "blocks":
+        parts = np.array_split(np.arange(n), folds)
+    else:
+        raise ParameterError(f"scheme = {scheme!r}; expected 'interleaved' or 'blocks'")
     errors = []
-    for block in np.array_split(np.arange(n), folds):
+    for block in parts:
         keep = np.setdiff1d(np.arange(n), block)
         Jk, rk = J[keep], r[keep]
         step = -np.linalg.lstsq(Jk, rk, rcond=None)[0]
@@ -152,7 +164,7 @@ def finer_mesh_correction(model: IndentationModel, curves, scales, residual: Com
 def diagnose(
     curves, *, model: IndentationModel | None = None, values: dict | None = None, free=("G", "mu"), candidates=None,
     folds: int = 4, alpha: float = 0.01, bic_threshold: float = 10.0, max_effects: int = 3, noise=None, max_steps: int = 40,
-    screen_steps: int = 5, full_fits: int = 3, mesh_correction: bool = True, progress=None,
+    screen_steps: int = 5, full_fits: int = 3, mesh_correction: bool = True, progress=None, cv: str = "interleaved",
 ) -> Diagnosis:
     """Diagnose one or many force ``curves`` (fitted jointly, each scaled by its ``noise``).
 
@@ -160,7 +172,8 @@ def diagnose(
     held at their absent values, so the simulation is compiled once. Each round screens every
     candidate with ``screen_steps`` Levenberg-Marquardt steps from the current fit, fits the
     ``full_fits`` best (by BIC) to convergence, and adds the best of those if it lowers the BIC
-    by more than ``bic_threshold`` and the block cross-validation error too.
+    by more than ``bic_threshold`` and the cross-validation error too (``cv``: the folds'
+    scheme of ``cv_rmse``).
 
     With ``mesh_correction`` the discretisation error is taken out first, so that it is not
     mistaken for a missing effect: after the base fit, the difference between the model one
@@ -242,7 +255,7 @@ def diagnose(
                 scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0], False))
                 continue
             finite = np.isfinite(res.cost)
-            scored.append(Candidate(name, res, bic(res) if finite else np.inf, cv_rmse(res, folds) if finite else np.inf,
+            scored.append(Candidate(name, res, bic(res) if finite else np.inf, cv_rmse(res, folds, cv) if finite else np.inf,
                                     "" if finite else res.message, False))
             say(f"  screened {name}: BIC {scored[-1].bic - bic(current):+.4g}")
         order = sorted(range(len(scored)), key=lambda i: scored[i].bic)
@@ -259,12 +272,12 @@ def diagnose(
             if not res.converged:
                 scored[i] = Candidate(c.name, res, np.inf, np.inf, res.message, True)
             else:
-                scored[i] = Candidate(c.name, res, bic(res), cv_rmse(res, folds), "", True)
+                scored[i] = Candidate(c.name, res, bic(res), cv_rmse(res, folds, cv), "", True)
             say(f"  fitted {c.name}: BIC {scored[i].bic - bic(current):+.4g}, RMSE {res.rmse:.4g}")
         rounds.append((summary, tuple(scored)))
         full = [c for c in scored if c.fully_fitted and np.isfinite(c.bic)]
         best = min(full, key=lambda c: c.bic) if full else None
-        if best is None or not (best.bic < bic(current) - bic_threshold and best.cv_rmse < cv_rmse(current, folds)):
+        if best is None or not (best.bic < bic(current) - bic_threshold and best.cv_rmse < cv_rmse(current, folds, cv)):
             break
         added.append(best.name)
         free_now += [p for p in CANDIDATES[best.name][1] if p not in free_now]

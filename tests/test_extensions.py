@@ -293,3 +293,29 @@ def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_pat
     assert main(["diagnose", str(bad), "--json"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "depth_um" in err[0]
+
+
+@pytest.mark.parametrize("scheme", ["interleaved", "blocks"])
+def test_cross_validation_equals_exact_refits_for_a_linear_model(scheme):
+    """``cv_rmse`` predicts each fold after one Gauss-Newton step from the full fit: for a
+    linear model that step is the exact refit without the fold, so it must equal refitting by
+    least squares on the other points (to 1e-10); interleaved folds hold every fourth point."""
+    from fitting import fit_least_squares
+    from fitting.diagnose import cv_rmse
+
+    x = np.linspace(0.0, 1.0, 22)
+    y = 1.5 + 0.8 * x - 2.0 * x**2 + 0.05 * np.random.default_rng(2).standard_normal(x.size)
+    basis = np.stack([np.ones_like(x), x, x**2], axis=1)
+    res = fit_least_squares(lambda v: v["a"] + v["b"] * jnp.asarray(x) + v["c"] * jnp.asarray(x) ** 2 - jnp.asarray(y),
+                            {"a": 1.0, "b": 0.0, "c": 0.0}, ("a", "b", "c"), bounds={k: (None, None) for k in "abc"})
+    n = x.size
+    folds = [np.arange(i, n, 4) for i in range(4)] if scheme == "interleaved" else np.array_split(np.arange(n), 4)
+    errors = []
+    for held in folds:
+        keep = np.setdiff1d(np.arange(n), held)
+        coef = np.linalg.lstsq(basis[keep], y[keep], rcond=None)[0]
+        errors.append(basis[held] @ coef - y[held])
+    exact = float(np.sqrt(np.mean(np.concatenate(errors) ** 2)))
+    assert cv_rmse(res, 4, scheme) == pytest.approx(exact, rel=1e-10)
+    with pytest.raises(ParameterError, match="scheme"):
+        cv_rmse(res, 4, "random")

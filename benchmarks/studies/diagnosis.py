@@ -9,7 +9,8 @@ the correction's mesh is the data's; a refinement-4 data set takes about 10 minu
 here). Exponential update, thesis flat punch, gamma 31; the probe goes to ``DEPTH`` um at
 5.1 um/s, holds for ``HOLD`` s and retracts at 5.1 um/s (``POINTS`` points, the hold
 separating elastic from viscous effects); Gaussian noise of 1% of the peak.
-A case is correct when the first added effect is the hidden one (none for ``none``) and
+Cross-validation folds: ``DIAG_CV`` (interleaved; records without ``cv`` used contiguous
+blocks, which refused a hidden force baseline, so the folds were changed). A case is correct when the first added effect is the hidden one (none for ``none``) and
 the final RMSE is within 30% of the RMS of the noise actually drawn (``realized_noise``). Results go to
 ``benchmarks/studies/results/diagnosis.json`` after every case (atomically); finished
 cases are not recomputed.
@@ -34,6 +35,9 @@ OUT = os.path.join(HERE, "results", "diagnosis.json")
 DEPTH, SPEED, HOLD, POINTS, NOISE = 1.5, 5.1, 0.6, 36, 0.01
 DATA_REF, FIT_REF = int(os.environ.get("DIAG_DATA_REF", 3)), int(os.environ.get("DIAG_FIT_REF", 2))
 TRUTH = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
+#: the cross-validation folds (``fitting.diagnose.cv_rmse``); records written before the
+#: interleaved folds carry no ``cv`` and used contiguous blocks
+CV = os.environ.get("DIAG_CV", "interleaved")
 
 #: hidden effect -> (model extension or None, its true values)
 CASES = {
@@ -47,6 +51,7 @@ CASES = {
     "stiff_nucleus": ("nucleus", {"nucleus_ratio": 4.0}),
     "area_dilation_tension": ("area_dilation", {"area_modulus": 500.0}),
     "probe_drag": (None, {"drag": 10.0}),
+    "baseline_drift": (None, {"force_drift": 20.0}),
 }
 
 
@@ -87,7 +92,7 @@ def _is_correct(rec: dict) -> bool:
 def run(case: str) -> dict:
     curve, sigma = synthetic(case)
     t0 = time.time()
-    d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0},
+    d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV,
                  progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
     out = d.to_json()
     rec = {
@@ -95,7 +100,7 @@ def run(case: str) -> dict:
         "statement": d.statement,
         "before_rmse_pN": d.before.rmse, "after_rmse_pN": d.after.rmse, "after_params": d.after.values,
         "after_ci95": {k: list(v) for k, v in d.after.ci95.items()}, "candidates": out["candidates"],
-        "wall_s": time.time() - t0, "data_refinement": DATA_REF, "fit_refinement": FIT_REF,
+        "wall_s": time.time() - t0, "data_refinement": DATA_REF, "fit_refinement": FIT_REF, "cv": CV,
     }
     rec["correct"] = _is_correct(rec)
     return rec
@@ -108,7 +113,7 @@ def main(argv):
     for r in records:  # records written before the realized noise level was kept
         r.setdefault("noise_rms_pN", realized_noise(r["noise_pN"]))
         r["correct"] = _is_correct(r)
-    done = {r["case"] for r in records}
+    done = {r["case"] for r in records if r.get("cv", "blocks") == CV}
     for case in cases:
         if case not in CASES:
             raise SystemExit(f"unknown case {case!r}; expected some of {sorted(CASES)}")
