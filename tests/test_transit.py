@@ -91,6 +91,24 @@ def test_a_cell_wider_than_the_throat_squeezes_through_in_contact():
     assert chain_volume == pytest.approx(r.volumes[-1], rel=0.05)
 
 
+def test_beyond_the_thesis_a_cell_passes_a_throat_of_half_its_radius():
+    """R* = 0.5, below the thesis's 0.625: a Maxwell cell (100 Pa, 10 Pa s, tension 1 pN/um,
+    radius 1) through a throat of radius 0.5 (a* 2, capillary 1.5, a 0.05 um film) at twice
+    2 gamma (1/R_min - 1/R_cell). It passes, stretched in the throat to more than twice its
+    diameter, keeping its volume (1e-8) and not crossing the contact surface by more than a
+    tenth of the film. (The thesis-scale case, R_min 2 um for a 4 um cell at 28 Pa, is in the
+    closing note: 14.4 s.)"""
+    crit = 2.0 * (1.0 / 0.5 - 1.0)
+    r = transit(maxwell(100.0, 10.0), tension=1.0, pressure_drop=2.0 * crit, capillary_radius=1.5, min_radius=0.5,
+                curvature_radius=2.0, cell_radius=1.0, delta=0.05, refinement=2, target_displacement=0.1)
+    length = np.max(r.outline[:, :, 1], axis=1) - np.min(r.outline[:, :, 1], axis=1)
+    print("R* 0.5: transit", r.transit_time_s, "steps", len(r.times), "longest", length.max(), "min gap", r.min_gap_um)
+    assert r.completed and r.transit_time_s > 0.0
+    assert length.max() > 2.0 * 2.0
+    assert np.max(np.abs(r.volumes / r.volumes[0] - 1.0)) < 1e-8
+    assert r.min_gap_um > -0.1 * 0.05
+
+
 def test_the_plasma_viscosity_hardly_changes_a_squeeze_limited_transit():
     """Thesis Appendix C: while the cell squeezes through, the plasma's shear in the film is
     negligible, so a ten times less viscous plasma gives nearly the same transit time (here the
