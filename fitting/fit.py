@@ -19,6 +19,7 @@ import numpy as np
 
 from jaxcell import ParameterError
 
+
 def t_quantile_95(dof: int) -> float:
     """The two-sided 95% quantile of Student's t with ``dof`` degrees of freedom: the
     interval factor when the noise variance is estimated from the residuals (m - k degrees
