@@ -20,6 +20,10 @@ import numpy as np
 from jaxcell import ParameterError
 
 
+def _dof(m: int, k: int) -> int:
+    return max(m - k, 1)
+
+
 def t_quantile_95(dof: int) -> float:
     """The two-sided 95% quantile of Student's t with ``dof`` degrees of freedom: the
     interval factor when the noise variance is estimated from the residuals (m - k degrees
@@ -44,6 +48,11 @@ class FitResult:
     message: str = ""
     cost: float = float("nan")  # sum of squared residuals
     jacobian: np.ndarray | None = None  # d residuals / d fitted coordinates at the optimum
+
+    @property
+    def dof(self) -> int:
+        """Residual degrees of freedom m - k (at least 1), of the noise estimate and the intervals."""
+        return _dof(np.size(self.residuals), len(self.free))
     starts: tuple = ()  # multi-start: (start values, cost, converged) of every start
 
     def to_json(self) -> dict:
@@ -236,7 +245,7 @@ def fit_least_squares(
 
 def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     m, k = r.size, len(coords.free)
-    dof = max(m - k, 1)
+    dof = _dof(m, k)
     cost = float(r @ r)
     sigma2 = cost / dof
     with np.errstate(over="ignore", invalid="ignore"):
@@ -407,7 +416,7 @@ def profile(residuals, result: FitResult, name: str, values, *, tied=None, bound
                 r = np.asarray(residuals({k: jnp.asarray(v) for k, v in {**start, **_tied(tied, start)}.items()}))
                 costs[j] = float(r @ r)
     # the likelihood-ratio level with the noise estimated from the fit: F(1, m - k) = t^2
-    threshold = result.cost + t_quantile_95(max(result.residuals.size - len(result.free), 1)) ** 2 * result.noise**2
+    threshold = result.cost + t_quantile_95(result.dof) ** 2 * result.noise**2
     return Profile(name, values, costs, threshold, _crossings(values, costs, threshold, result.values[name]))
 
 

@@ -58,7 +58,7 @@ def truth_curve(G, mu, gamma=31.0):
 
 def _record(res, truth, seed, fit, wall):
     rec = {"seed": seed, "fit": fit, "truth": truth, "values": res.values, "ci95": {k: list(v) for k, v in res.ci95.items()},
-           "ci95_quantile": t_quantile_95(res.residuals.size - len(res.free)),
+           "ci95_quantile": t_quantile_95(res.dof),
            "corr_G_mu": float(res.correlation[0, 1]) if len(res.free) == 2 else None, "rmse_pN": res.rmse,
            "iterations": res.iterations, "wall_s": wall}
     rec["within_3pct"] = all(abs(res.values[k] / truth[k] - 1.0) <= 0.03 for k in truth)
