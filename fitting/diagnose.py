@@ -15,7 +15,8 @@ score measures their extrapolation rather than the prediction error: in the diag
 study a hidden force baseline lowered the BIC by 29 and was refused by block
 cross-validation. An effect
 is added when it lowers the BIC by more than ``bic_threshold`` (10: very strong evidence) and
-the cross-validation error too; the loop stops when no candidate does. The residual
+the cross-validation error too (of those that do, the one of lowest BIC, ``choose``); the
+loop stops when no candidate does. The residual
 statistics (``fitting.residuals``) say whether what is left is noise or structure, and where
 it sits. The diagnosis never sees a label: only the data decide.
 """
@@ -130,6 +131,17 @@ def cv_rmse(res: FitResult, folds: int = 4, scheme: str = "interleaved") -> floa
     return float(np.sqrt(np.mean(e * e)))
 
 
+def choose(candidates, current_bic: float, current_cv: float, bic_threshold: float = 10.0) -> Candidate | None:
+    """The effect to add: of the fully fitted ``candidates`` that lower the BIC by more than
+    ``bic_threshold`` and also the cross-validation error, the one of lowest BIC; ``None``
+    when none passes both. Every candidate that passes the BIC test is tried against the
+    cross-validation, best first, so a BIC winner that fails it does not hide a runner-up
+    that passes."""
+    passing = [c for c in candidates if c.fully_fitted and np.isfinite(c.bic)
+               and c.bic < current_bic - bic_threshold and c.cv_rmse < current_cv]
+    return min(passing, key=lambda c: c.bic) if passing else None
+
+
 def superset_model(model: IndentationModel, candidates=None) -> IndentationModel:
     """``model`` with the extensions of ``candidates`` (default: all) that apply to it (the
     nucleus needs a cell)."""
@@ -171,9 +183,9 @@ def diagnose(
     All fits run on one superset model (``superset_model``), with the effects not under test
     held at their absent values, so the simulation is compiled once. Each round screens every
     candidate with ``screen_steps`` Levenberg-Marquardt steps from the current fit, fits the
-    ``full_fits`` best (by BIC) to convergence, and adds the best of those if it lowers the BIC
-    by more than ``bic_threshold`` and the cross-validation error too (``cv``: the folds'
-    scheme of ``cv_rmse``).
+    ``full_fits`` best (by BIC) to convergence, and adds the best of those (by BIC) that lowers
+    the BIC by more than ``bic_threshold`` and the cross-validation error too (``choose``;
+    ``cv``: the folds' scheme of ``cv_rmse``).
 
     With ``mesh_correction`` the discretisation error is taken out first, so that it is not
     mistaken for a missing effect: after the base fit, the difference between the model one
@@ -275,9 +287,8 @@ def diagnose(
                 scored[i] = Candidate(c.name, res, bic(res), cv_rmse(res, folds, cv), "", True)
             say(f"  fitted {c.name}: BIC {scored[i].bic - bic(current):+.4g}, RMSE {res.rmse:.4g}")
         rounds.append((summary, tuple(scored)))
-        full = [c for c in scored if c.fully_fitted and np.isfinite(c.bic)]
-        best = min(full, key=lambda c: c.bic) if full else None
-        if best is None or not (best.bic < bic(current) - bic_threshold and best.cv_rmse < cv_rmse(current, folds, cv)):
+        best = choose(scored, bic(current), cv_rmse(current, folds, cv), bic_threshold)
+        if best is None:
             break
         added.append(best.name)
         free_now += [p for p in CANDIDATES[best.name][1] if p not in free_now]

@@ -319,3 +319,26 @@ def test_cross_validation_equals_exact_refits_for_a_linear_model(scheme):
     assert cv_rmse(res, 4, scheme) == pytest.approx(exact, rel=1e-10)
     with pytest.raises(ParameterError, match="scheme"):
         cv_rmse(res, 4, "random")
+
+
+def test_the_rule_tries_every_candidate_that_passes_the_bic_best_first():
+    """The zebrafish section's first round (block cross-validation, last session): the BIC
+    winner (force baseline, -20.4) and the runner-up (probe drag, -16.0) fail the
+    cross-validation (base 300 pN here), probe compliance (-11.7, 227 pN) passes both and is
+    chosen; screened-only, non-finite and sub-threshold candidates never are."""
+    from fitting.diagnose import Candidate, choose
+
+    base_bic, base_cv = 346.6, 300.0
+    cands = [
+        Candidate("force_baseline", None, base_bic - 20.4, 491.0),
+        Candidate("probe_drag", None, base_bic - 16.0, 391.0),
+        Candidate("probe_compliance", None, base_bic - 11.7, 227.0),
+        Candidate("contact_offset", None, base_bic - 4.1, 200.0),  # fails the BIC
+        Candidate("second_relaxation_mode", None, base_bic - 50.0, 100.0, fully_fitted=False),  # screened only
+        Candidate("stiff_nucleus", None, np.inf, np.inf, "failed"),
+    ]
+    assert choose(cands, base_bic, base_cv).name == "probe_compliance"
+    assert choose(cands[:2] + cands[3:], base_bic, base_cv) is None
+    assert choose(cands, base_bic, base_cv, bic_threshold=15.0) is None
+    # of two that pass both, the lower BIC wins, whatever their order
+    assert choose(cands[::-1], base_bic, 600.0).name == "force_baseline"
