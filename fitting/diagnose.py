@@ -3,7 +3,7 @@ or structure, try the effects the model lacks, add the one that explains the res
 
 Candidates are extensions of the jaxcell model (``fitting.model``): material ones (a parallel
 spring, a strain-stiffening Gent network, a second relaxation mode, a stiff nucleus, cortical
-tension that rises with the surface dilation) and instrument ones (contact-point offset, force
+tension that rises with the surface dilation, adhesion between the probe and the cell) and instrument ones (contact-point offset, force
 baseline offset and tilt, a baseline drifting in time, viscous drag on the probe, probe
 compliance). Each is scored by the Bayesian information
 criterion and by a cross-validation error: the points are dealt into ``folds`` interleaved
@@ -40,6 +40,7 @@ CANDIDATES = {
     "second_relaxation_mode": ("second_mode", ("G_2", "mu_2")),
     "stiff_nucleus": ("nucleus", ("nucleus_ratio",)),
     "area_dilation_tension": ("area_dilation", ("area_modulus",)),
+    "adhesion": ("adhesion", ("adhesion_work",)),
     "contact_offset": (None, ("contact_offset",)),
     "force_baseline": (None, ("force_offset", "force_tilt")),
     "baseline_drift": (None, ("force_drift",)),
@@ -49,13 +50,14 @@ CANDIDATES = {
 
 #: Values at which an extension is absent (the superset model then equals the base model):
 #: a second mode of negligible modulus (1e-9 G) is used for "absent".
-_ABSENT = {"G_inf": 0.0, "stiffening": 0.0, "nucleus_ratio": 1.0, "area_modulus": 0.0}
+_ABSENT = {"G_inf": 0.0, "stiffening": 0.0, "nucleus_ratio": 1.0, "area_modulus": 0.0, "adhesion_work": 0.0}
 _TINY = 1e-9
 
 #: Bounds of the extension parameters when free: moduli and viscosities within 1e-3 ... 1e3
 #: of their starting reference, 1/J_m in (1e-3, 10), the nucleus 0.1 to 100 times the
-#: cytoplasm, K_A in (1e-2, 1e4) pN/um; instrument parameters unbounded.
-_BOUNDS = {"stiffening": (1e-3, 10.0), "nucleus_ratio": (0.1, 100.0), "area_modulus": (1e-2, 1e4)}
+#: cytoplasm, K_A in (1e-2, 1e4) pN/um, the work of adhesion in (1e-3, 1e3) pN/um; instrument
+#: parameters unbounded.
+_BOUNDS = {"stiffening": (1e-3, 10.0), "nucleus_ratio": (0.1, 100.0), "area_modulus": (1e-2, 1e4), "adhesion_work": (1e-3, 1e3)}
 #: the parameter each extension parameter's start (and so its bounds) scales with, and the
 #: spans that differ from 1e-3 ... 1e3 (a second mode may be up to 1e4 times as viscous)
 _REFERENCE = {name: ref for params in EXTENSIONS.values() for name, (ref, _) in params.items() if ref}

@@ -49,13 +49,18 @@ INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "fo
 #: - ``nucleus``: a concentric nucleus (0.6 x the cell radius, a fifth of its volume)
 #:   ``nucleus_ratio`` times as stiff and as viscous as the cytoplasm;
 #: - ``area_dilation``: cortical tension that rises with the local surface dilation,
-#:   gamma + ``area_modulus`` (pN/um) x (a/a_0 - 1).
+#:   gamma + ``area_modulus`` (pN/um) x (a/a_0 - 1);
+#: - ``adhesion``: the probe sticks to the cell with a work of adhesion ``adhesion_work``
+#:   (pN/um) per unit area in contact, released over gaps up to ``adhesion_range`` (um) of
+#:   the model (a cohesive zone): it pulls the probe in on the approach and holds it back on
+#:   the retract.
 EXTENSIONS = {
     "long_term_modulus": {"G_inf": ("G", 0.1)},
     "second_mode": {"G_2": ("G", 0.2), "mu_2": ("mu", 2.0)},
     "strain_stiffening": {"G_inf": ("G", 0.1), "stiffening": (None, 1.0)},
     "nucleus": {"nucleus_ratio": (None, 2.0)},
     "area_dilation": {"area_modulus": (None, 30.0)},
+    "adhesion": {"adhesion_work": (None, 1.0)},
 }
 
 NUCLEUS_RADIUS_FRACTION = 0.6
@@ -113,6 +118,7 @@ class IndentationModel:
     layer_thickness: float | None = None
     fine_size: float | None = None
     extensions: tuple = ()
+    adhesion_range: float = 0.2  # um, reach of the ``adhesion`` extension's cohesive zone
     adjoint: str = "forward"  # "reverse" (checkpointed) for jax.grad of a scalar loss
 
     def __post_init__(self):
@@ -160,16 +166,18 @@ class IndentationModel:
         ext = tuple(self.extensions)
         mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain, extensions=ext)
         layer = self.layer_thickness is not None
+        sticky = {"adhesion": 0.0, "adhesion_range": self.adhesion_range} if "adhesion" in ext else {}
         if layer:
             base = layer_indentation_problem(
                 mat, thickness=self.layer_thickness, probe=probe, fine_extent=self._layer_extent(curve), fine_size=self._layer_fine_size(curve),
-                contact_smoothing=self.contact_smoothing, tension=values["gamma"],
+                contact_smoothing=self.contact_smoothing, tension=values["gamma"], **sticky,
             )
         else:
             base = indentation_problem(
                 mat, tension=values["gamma"], cell_radius=float(values["cell_radius"]), probe=probe,
-                refinement=self.refinement, contact_smoothing=self.contact_smoothing,
+                refinement=self.refinement, contact_smoothing=self.contact_smoothing, **sticky,
             )
+        probe_index = base.probe_index
         times = jnp.asarray(curve.time_s - curve.time_s[0])
         measured_depth = jnp.asarray(curve.depth_um)
         # probe speed at each point: the slope of the program segment that ends there
@@ -185,6 +193,9 @@ class IndentationModel:
             v = {**values, **v}
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
             problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs, extensions=ext), v["gamma"]))
+            if "adhesion" in ext:
+                work = jnp.zeros(len(problem.obstacles)).at[probe_index].set(v["adhesion_work"])
+                problem = eqx.tree_at(lambda p: p.adhesion, problem, work)
             if "area_dilation" in ext:
                 problem = eqx.tree_at(lambda p: p.area_modulus, problem, jnp.asarray(v["area_modulus"], dtype=float))
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)

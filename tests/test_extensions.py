@@ -184,7 +184,7 @@ def test_compiled_residuals_fit_like_plain_residuals_and_compile_once():
 def test_the_superset_model_with_every_effect_absent_is_the_base_model():
     """The diagnosis fits everything on one superset model (every extension present, held at
     its absent value: no spring, no stiffening, nucleus ratio 1, K_A = 0, a second mode of
-    1e-9 G, instrument effects 0): its forces equal the base model's to 1e-8 of the peak."""
+    1e-9 G, no adhesion, instrument effects 0): its forces equal the base model's to 1e-8 of the peak."""
     from fitting import ForceCurve
     from fitting.diagnose import _absent, superset_model
     from fitting.model import IndentationModel
@@ -193,7 +193,7 @@ def test_the_superset_model_with_every_effect_absent_is_the_base_model():
     curve = ForceCurve(t, 1.0 - np.abs(5.1 * t - 1.0), np.zeros_like(t))
     base = IndentationModel(refinement=2, max_depth_step=0.05)
     superset = superset_model(base)
-    assert set(superset.extensions) == {"long_term_modulus", "second_mode", "strain_stiffening", "nucleus", "area_dilation"}
+    assert set(superset.extensions) == {"long_term_modulus", "second_mode", "strain_stiffening", "nucleus", "area_dilation", "adhesion"}
     v = _absent(superset.defaults())
     f_base = np.asarray(base.simulator(curve, base.defaults())(base.defaults()))
     f_super = np.asarray(superset.simulator(curve, v)(v))

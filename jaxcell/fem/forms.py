@@ -177,6 +177,15 @@ def edge_gauss_points(x_b, X_b, order):
     return N @ x_b, dA
 
 
+def adhesion_profile(gap, reach):
+    """Fraction (0 to 1) of the work of adhesion held at ``gap`` (um): 1 in contact
+    (gap <= 0), falling to 0 at gap = ``reach`` (um) as 1 - 10 s^3 + 15 s^4 - 6 s^5 with
+    s = gap / reach, so the adhesive traction W phi'(gap) rises from and returns to zero
+    smoothly (C2; the peak traction is 1.875 W / reach)."""
+    s = jnp.clip(gap / reach, 0.0, 1.0)
+    return 1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
 def penalty_energy(gap, stiffness, smoothing=0.0):
     """One-sided contact potential (pN um) per unit area of the penetration d = -gap.
 

@@ -70,6 +70,8 @@ def indentation_problem(
     contact_points: int | None = None,
     contact_smoothing: float = 0.0,
     mesh=None,
+    adhesion: float | None = None,
+    adhesion_range: float = 0.2,
 ) -> Indentation:
     """A cell of ``cell_radius`` (um) on a substrate at z = -R, the probe touching its top pole
     at z = +R and moving down by the load (um). The bottom pole is held in z: it is the first
@@ -77,6 +79,9 @@ def indentation_problem(
 
     Contact is integrated at ``contact_points`` Gauss points per surface edge (default: a
     spacing of about 1/8 of the probe's sharpest radius, at least 4).
+
+    ``adhesion``: work of adhesion (pN/um) between the probe and the cell, released over gaps
+    up to ``adhesion_range`` (um; ``StaticProblem.build``); None: no adhesion term.
     """
     check_positive("cell_radius", cell_radius, unit="um")
     probe = flat_punch() if probe is None else probe
@@ -96,6 +101,8 @@ def indentation_problem(
         fixed=[(bottom, 1, 0.0)],
         contact_points=contact_points,
         contact_smoothing=contact_smoothing,
+        adhesion=None if adhesion is None else (0.0, adhesion),
+        adhesion_range=adhesion_range,
     )
     held_row = int(np.searchsorted(np.asarray(problem.dirichlet_dofs), 2 * bottom + 1))
     return Indentation(problem, placed, float(cell_radius), (held_row,))
@@ -113,12 +120,15 @@ def layer_indentation_problem(
     contact_points: int = 8,
     contact_smoothing: float = 0.0,
     tension: float = 0.0,
+    adhesion: float | None = None,
+    adhesion_range: float = 0.2,
 ) -> Indentation:
     """A layer of ``thickness`` (um; e.g. a tissue section) bonded to a rigid slide, its free top
     surface at z = 0 indented on the axis by ``probe``. The block is ``width`` wide (default
     3 x thickness), with elements of ``fine_size`` (default fine_extent / 8) under the probe
     out to ``fine_extent`` (um, default: the thickness / 4) and growing by ``ratio`` beyond.
-    The base is held in r and z; the force on the slide is the sum of its z reactions."""
+    The base is held in r and z; the force on the slide is the sum of its z reactions.
+    ``adhesion``, ``adhesion_range``: as for ``indentation_problem``."""
     from ..mesh import graded_edges, tensor_grid
 
     check_positive("thickness", thickness, unit="um")
@@ -137,6 +147,7 @@ def layer_indentation_problem(
     problem = StaticProblem.build(
         mesh, material, tension=tension, fixed=[(n, c, 0.0) for n in base for c in (0, 1)], surface_tags=("top",),
         obstacles=(placed,), travel=(-1.0,), contact_points=contact_points, contact_smoothing=contact_smoothing,
+        adhesion=None if adhesion is None else (adhesion,), adhesion_range=adhesion_range,
     )
     dofs = np.asarray(problem.dirichlet_dofs)
     rows = tuple(int(np.searchsorted(dofs, 2 * n + 1)) for n in base)

@@ -4,9 +4,13 @@ quasi-statically over a load parameter (0 -> 1) with adaptive load steps and cut
 Energy (pJ = pN um):
 
     Pi(u, p; load) = sum_e L_e(u, p) + gamma * Area(u) + sum_i sum_a w_a k/2 <-g_i(x_a)>^2
+                     - sum_i W_i sum_a a_a phi(g_i(x_a))
 
 with g_i the signed distance to obstacle i translated by ``travel_i * load`` along z. The
-contact term is a node-based one-sided quadratic penalty (see docs/contact in the README).
+contact term is a one-sided quadratic penalty at the surface nodes or Gauss points (see
+docs/contact in the README); the last is adhesion: a work of adhesion W_i (pN/um) per unit
+current area a in contact, released over a cohesive zone of gaps 0 to ``adhesion_range``
+(``forms.adhesion_profile`` phi).
 """
 
 from typing import Sequence
@@ -58,6 +62,8 @@ class StaticProblem(eqx.Module):
     suction_plane: jax.Array | None = None  # z of the pipette mouth (um); suction acts beyond it
     area_modulus: jax.Array = eqx.field(converter=jnp.asarray, default=0.0)  # K_A, pN/um, see ``build``
     region_scale: jax.Array | None = None  # (n_el,) factor on each element's energy, see ``with_region_scale``
+    adhesion: jax.Array | None = None  # (n_obs,) work of adhesion W (pN/um) with each obstacle, see ``build``
+    adhesion_range: float = eqx.field(static=True, default=0.2)  # um, reach of the cohesive zone
 
     @classmethod
     def build(
@@ -78,6 +84,8 @@ class StaticProblem(eqx.Module):
         contact_points: int = 0,
         contact_smoothing: float = 0.0,
         area_modulus=0.0,
+        adhesion=None,
+        adhesion_range: float = 0.2,
     ) -> "StaticProblem":
         """Build from a ``Mesh``.
 
@@ -96,11 +104,23 @@ class StaticProblem(eqx.Module):
         area_modulus: K_A (pN/um), a cortical tension that rises with the local dilation of
         the surface, gamma = tension + K_A (a/a_0 - 1): surface energy per edge
         tension * a + K_A / 2 (a - a_0)^2 / a_0, with a_0 the edge's reference area.
+        adhesion: work of adhesion W (pN/um; 1 pN/um = 1 uJ/m^2) with each obstacle (a
+        sequence, one per obstacle), or None for none: the surface at gap g from obstacle i
+        gains -W_i phi(g) per unit current area, phi = 1 in contact falling smoothly to 0 at
+        g = ``adhesion_range`` (um; ``forms.adhesion_profile``). A rigid sphere of radius R at
+        gap g0 from a plane is pulled by 2 pi R W phi(g0) (tests/test_adhesion.py).
         """
         check_nonnegative("tension", tension, unit="pN/um")
         check_nonnegative("area_modulus", area_modulus, unit="pN/um")
         check_positive("penalty_factor", penalty_factor)
+        check_positive("adhesion_range", adhesion_range, unit="um")
         obstacles = tuple(obstacles)
+        if adhesion is not None:
+            adhesion = np.asarray(adhesion, dtype=float)
+            if adhesion.shape != (len(obstacles),):
+                raise ParameterError(f"adhesion has shape {adhesion.shape}; expected one work of adhesion per obstacle, ({len(obstacles)},)")
+            for i, w in enumerate(adhesion):
+                check_nonnegative(f"adhesion[{i}]", float(w), unit="pN/um")
         travel = tuple(travel) if len(travel) else (0.0,) * len(obstacles)
         if len(travel) != len(obstacles):
             raise ParameterError(
@@ -171,6 +191,8 @@ class StaticProblem(eqx.Module):
             contact_smoothing=float(contact_smoothing),
             suction_plane=None if suction_plane is None else jnp.asarray(suction_plane, dtype=float),
             area_modulus=jnp.asarray(area_modulus, dtype=float),
+            adhesion=None if adhesion is None else jnp.asarray(adhesion),
+            adhesion_range=float(adhesion_range),
         )
 
     def with_region_scale(self, scale) -> "StaticProblem":
@@ -223,10 +245,14 @@ class StaticProblem(eqx.Module):
     def _edge_contact_energy(self, x_b, X_b, load, shifts):
         """Contact energy of one edge, obstacle i at ``travel_i * load + shifts[i]`` (um)."""
         pts, w = self._contact_points(x_b, X_b)
+        if self.adhesion is not None:
+            _, w_now = self._contact_points(x_b, x_b)  # current areas: the same rule on the current edge
         e = 0.0
-        for obs, dz, s in zip(self.obstacles, self.travel, shifts):
+        for i, (obs, dz, s) in enumerate(zip(self.obstacles, self.travel, shifts)):
             gap = jax.vmap(obs.translated(dz * load + s).signed_distance)(pts)
             e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
+            if self.adhesion is not None:
+                e = e - self.adhesion[i] * jnp.sum(w_now * forms.adhesion_profile(gap, self.adhesion_range))
         return e
 
     def _contact_points(self, x_b, X_b):
