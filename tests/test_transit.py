@@ -167,3 +167,13 @@ def test_the_transit_command_prints_one_json_object_and_rejects_bad_input(capsys
     rc = main(["transit", "--rmin", "5", "--cell-radius", "4", "--capillary-radius", "4.5"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "min_radius" in err[0]
+
+
+def test_a_transit_cut_short_reports_no_times_rather_than_a_number():
+    """Stopped after 3 steps, long before the front reaches the inlet: not completed, and the
+    crossing and transit times are None (no sentinel number, no NaN)."""
+    r = transit(maxwell(1e3, 1e3), tension=1.0, pressure_drop=1.0, capillary_radius=1.0, min_radius=0.8,
+                curvature_radius=20.0, cell_radius=0.3, viscosity=1e-3, delta=0.0, refinement=1, target_displacement=0.04,
+                max_steps=3)
+    assert not r.completed and len(r.times) == 4
+    assert r.entry_time_s is None and r.exit_time_s is None and r.transit_time_s is None

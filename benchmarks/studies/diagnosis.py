@@ -12,8 +12,9 @@ separating elastic from viscous effects); Gaussian noise of 1% of the peak.
 Cross-validation folds: ``DIAG_CV`` (interleaved; records without ``cv`` used contiguous
 blocks, which refused a hidden force baseline, so the folds were changed). A case is correct when the first added effect is the hidden one (none for ``none``) and
 the final RMSE is within 30% of the RMS of the noise actually drawn (``realized_noise``). Results go to
-``benchmarks/studies/results/diagnosis.json`` after every case (atomically); finished
-cases are not recomputed.
+``benchmarks/studies/results/diagnosis.json`` (or ``DIAG_OUT``) after every case
+(atomically, reread first so that cases run side by side are all kept); finished cases are
+not recomputed.
 """
 
 import os
@@ -31,7 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from recovery import _load, _save  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-OUT = os.path.join(HERE, "results", "diagnosis.json")
+OUT = os.environ.get("DIAG_OUT", os.path.join(HERE, "results", "diagnosis.json"))
 DEPTH, SPEED, HOLD, POINTS, NOISE = 1.5, 5.1, 0.6, 36, 0.01
 DATA_REF, FIT_REF = int(os.environ.get("DIAG_DATA_REF", 3)), int(os.environ.get("DIAG_FIT_REF", 2))
 TRUTH = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
@@ -122,8 +123,9 @@ def main(argv):
             continue
         print(f"{case}:", flush=True)
         rec = run(case)
-        records.append(rec)
-        _save(OUT, records)
+        # reread before writing, so that runs of other cases side by side are kept
+        others = [r for r in _load(OUT) if (r["case"], r.get("cv", "blocks")) != (case, CV)]
+        _save(OUT, others + [rec])
         print(f"{case}: added {rec['added']}, RMSE {rec['before_rmse_pN']:.3g} -> {rec['after_rmse_pN']:.3g} pN "
               f"(noise {rec['noise_pN']:.3g}), {'correct' if rec['correct'] else 'WRONG'}, {rec['wall_s']:.0f} s", flush=True)
 

@@ -30,8 +30,9 @@ from .stokes import PLASMA_VISCOSITY
 
 class TransitResult(eqx.Module):
     """Times (s), the leading and trailing edges' z (um), the tip velocity (um/s) and the
-    cell's outline at the start and after each step; the crossing times and the transit time (s), NaN-free: ``completed`` says
-    whether the trailing edge left the constriction."""
+    cell's outline at the start and after each step; the crossing times and the transit time (s):
+    None where the front never reached the inlet or the rear never left the outlet (never NaN,
+    never a sentinel number). ``completed``: the trailing edge left the constriction."""
 
     times: np.ndarray
     front_z: np.ndarray
@@ -40,9 +41,9 @@ class TransitResult(eqx.Module):
     volumes: np.ndarray
     outline: np.ndarray  # (n_t, s, 2) the cell's surface nodes (r, z), rear pole to front pole, um
     min_gap_um: float  # smallest gap of a surface node to the contact surface over the march (< 0: penetration)
-    entry_time_s: float
-    exit_time_s: float
-    transit_time_s: float
+    entry_time_s: float | None
+    exit_time_s: float | None
+    transit_time_s: float | None
     completed: bool
     inlet_z: float
     outlet_z: float
@@ -126,6 +127,6 @@ def transit(
         times=times, front_z=front, rear_z=rear, tip_velocity=np.gradient(front, times), volumes=h.volumes,
         outline=np.concatenate([np.asarray(mesh.nodes)[surface_nodes][None], np.asarray(h.surface)[:, chain]]),
         min_gap_um=float(np.min(np.asarray(surface.signed_distance(jnp.asarray(h.surface))))),
-        entry_time_s=t_in if t_in is not None else -1.0, exit_time_s=t_out if t_out is not None else -1.0,
-        transit_time_s=(t_out - t_in) if done else -1.0, completed=done, inlet_z=-l, outlet_z=l,
+        entry_time_s=t_in, exit_time_s=t_out, transit_time_s=(t_out - t_in) if done else None, completed=done,
+        inlet_z=-l, outlet_z=l,
     )
