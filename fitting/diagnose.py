@@ -48,6 +48,14 @@ CANDIDATES = {
     "probe_compliance": (None, ("compliance",)),
 }
 
+#: The candidates tried when none are named: all but ``adhesion``, which is tried only on
+#: request. Its cohesive zone (0.2 um) is not resolved at the diagnosis's meshes: in the
+#: study's flat-punch cycle the force left at the end of the retract is -46 pN at refinement
+#: 2 and -20 pN at refinement 3 for the same work of adhesion, and nearly independent of it
+#: (2 to 12 pN/um), so a fit of W measures the mesh. Tensile forces in the data are reported
+#: instead (``Diagnosis.tensile_force_pN``).
+DEFAULT_CANDIDATES = tuple(n for n in CANDIDATES if n != "adhesion")
+
 #: Values at which an extension is absent (the superset model then equals the base model):
 #: a second mode of negligible modulus (1e-9 G) is used for "absent".
 _ABSENT = {"G_inf": 0.0, "stiffening": 0.0, "nucleus_ratio": 1.0, "area_modulus": 0.0, "adhesion_work": 0.0}
@@ -62,6 +70,8 @@ _BOUNDS = {"stiffening": (1e-3, 10.0), "nucleus_ratio": (0.1, 100.0), "area_modu
 #: spans that differ from 1e-3 ... 1e3 (a second mode may be up to 1e4 times as viscous)
 _REFERENCE = {name: ref for params in EXTENSIONS.values() for name, (ref, _) in params.items() if ref}
 _REFERENCED_SPAN = {"mu_2": (1e-3, 1e4)}
+#: factors on an extension's start tried in turn when the simulation fails at the start
+_RESTART_FACTORS = (3.0, 0.3, 10.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +92,7 @@ class Diagnosis:
     rounds: tuple  # per round: (summary of the residual, tuple of Candidates)
     statement: str
     mesh_correction: np.ndarray | None = None  # finer minus fit mesh (scaled residual units) at the base fit
+    tensile_force_pN: float = 0.0  # the most tensile measured force (pN, <= 0), beyond three noise levels; 0 if none
 
     def to_json(self, scale: float = 1.0) -> dict:
         def fit_json(f):
@@ -100,7 +111,7 @@ class Diagnosis:
             "candidates": [
                 {"name": c.name, "score_bic": c.bic, "delta_bic": c.bic - base_bic, "cv_rmse_pN": c.cv_rmse, "fully_fitted": c.fully_fitted,
                  "error": c.error} for c in first],
-            "rounds": rounds, "statement": self.statement,
+            "rounds": rounds, "statement": self.statement, "tensile_force_pN": self.tensile_force_pN,
             "mesh_correction_max": None if self.mesh_correction is None else float(np.max(np.abs(self.mesh_correction))),
         }
 
@@ -147,7 +158,7 @@ def choose(candidates, current_bic: float, current_cv: float, bic_threshold: flo
 def superset_model(model: IndentationModel, candidates=None) -> IndentationModel:
     """``model`` with the extensions of ``candidates`` (default: all) that apply to it (the
     nucleus needs a cell)."""
-    names = CANDIDATES if candidates is None else candidates
+    names = DEFAULT_CANDIDATES if candidates is None else candidates
     wanted = {CANDIDATES[n][0] for n in names} - {None}
     exts = [e for e in EXTENSIONS if e in wanted and model.supports(e)]
     return dataclasses.replace(model, extensions=tuple(exts))
@@ -203,7 +214,7 @@ def diagnose(
     unknown = sorted(set(candidates or ()) - set(CANDIDATES))
     if unknown:
         raise ParameterError(f"unknown candidate(s) {unknown}; expected some of {sorted(CANDIDATES)}")
-    names = [n for n in (CANDIDATES if candidates is None else candidates)
+    names = [n for n in (DEFAULT_CANDIDATES if candidates is None else candidates)
              if CANDIDATES[n][0] is None or model.supports(CANDIDATES[n][0])]
     superset = superset_model(model, names) if model.model == "maxwell" else model
     defaults = _absent(superset.defaults()) if model.model == "maxwell" else superset.defaults()
@@ -229,14 +240,26 @@ def diagnose(
                 start[n] = min(max(float(start[n]), lo + 1e-6 * (hi - lo)), hi - 1e-6 * (hi - lo))
         return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=steps)
 
-    def candidate_start(name, current_values):
+    def candidate_start(name, current_values, factor=1.0):
         ext, params = CANDIDATES[name]
         start = dict(current_values)
         if ext:
             for k, v in extension_start(ext, current_values).items():
                 if k in params and k not in free_now:
-                    start[k] = v
+                    start[k] = factor * v
         return start
+
+    def screen(name, params):
+        """Screening fit of ``name``; when the simulation cannot run at the extension's start
+        (e.g. an adhesive contact letting go in a fold that Newton cannot follow), the
+        start is scaled by ``_RESTART_FACTORS`` in turn."""
+        res = None
+        for factor in (1.0,) + (_RESTART_FACTORS if CANDIDATES[name][0] else ()):
+            res = fit(free_now + params, candidate_start(name, current.values, factor), screen_steps)
+            if np.isfinite(res.cost):
+                break
+            say(f"  {name}: the start x {factor:g} failed ({res.message.splitlines()[0] if res.message else 'non-finite'})")
+        return res
 
     free_now = list(free)
     current = fit(free_now, values, max_steps)
@@ -264,7 +287,7 @@ def diagnose(
             if name in added or not params:
                 continue
             try:
-                res = fit(free_now + params, candidate_start(name, current.values), screen_steps)
+                res = screen(name, params)
             except Exception as exc:  # a candidate the simulation cannot run is scored out
                 scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0], False))
                 continue
@@ -302,4 +325,15 @@ def diagnose(
                      else "the residual has structure that no candidate explains: none is added")
     else:
         statement = f"added {', '.join(added)}; the residual is {'still structured' if final.structured else 'now noise'}"
-    return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction)
+    tensile = _tensile_force(curves, final.noise * np.asarray(scales).min())
+    if tensile < 0.0 and not (candidates and "adhesion" in candidates):
+        peak = max(float(np.max(c.force_pN)) for c in curves)
+        statement += (f"; the data pull on the probe (down to {tensile:.4g} pN, {-tensile / peak:.1%} of the peak force), which a "
+                      "frictionless contact cannot do: adhesion is likely (the 'adhesion' candidate is tried only on request)")
+    return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction, tensile)
+
+
+def _tensile_force(curves, noise: float) -> float:
+    """The most negative measured force (pN) if it lies beyond three ``noise`` levels, else 0."""
+    low = min(float(np.min(c.force_pN)) for c in curves)
+    return low if low < -3.0 * noise else 0.0

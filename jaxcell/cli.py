@@ -685,7 +685,8 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--json", action="store_true", help="print one JSON object (before, after, added, candidates, ...)")
     diag.add_argument("--report", help="write diagnosis.json, residuals.csv and residuals.png into this folder")
     diag.add_argument("--candidates", type=_candidate_list, default=None,
-                      help="comma-separated effects to try (default: all of fitting.diagnose.CANDIDATES)")
+                      help="comma-separated effects to try (default: fitting.diagnose.DEFAULT_CANDIDATES, "
+                           "every candidate but adhesion, which is tried only when named)")
     diag.add_argument("--no-mesh-correction", action="store_true",
                       help="do not correct the fit mesh's discretisation error by the mesh one level finer")
     diag.add_argument("--verbose", action="store_true", help="report each fit on stderr (default: only when stderr is a terminal)")

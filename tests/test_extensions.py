@@ -184,7 +184,7 @@ def test_compiled_residuals_fit_like_plain_residuals_and_compile_once():
 def test_the_superset_model_with_every_effect_absent_is_the_base_model():
     """The diagnosis fits everything on one superset model (every extension present, held at
     its absent value: no spring, no stiffening, nucleus ratio 1, K_A = 0, a second mode of
-    1e-9 G, no adhesion, instrument effects 0): its forces equal the base model's to 1e-8 of the peak."""
+    1e-9 G, instrument effects 0; adhesion is tried only on request): its forces equal the base model's to 1e-8 of the peak."""
     from fitting import ForceCurve
     from fitting.diagnose import _absent, superset_model
     from fitting.model import IndentationModel
@@ -193,7 +193,7 @@ def test_the_superset_model_with_every_effect_absent_is_the_base_model():
     curve = ForceCurve(t, 1.0 - np.abs(5.1 * t - 1.0), np.zeros_like(t))
     base = IndentationModel(refinement=2, max_depth_step=0.05)
     superset = superset_model(base)
-    assert set(superset.extensions) == {"long_term_modulus", "second_mode", "strain_stiffening", "nucleus", "area_dilation", "adhesion"}
+    assert set(superset.extensions) == {"long_term_modulus", "second_mode", "strain_stiffening", "nucleus", "area_dilation"}
     v = _absent(superset.defaults())
     f_base = np.asarray(base.simulator(curve, base.defaults())(base.defaults()))
     f_super = np.asarray(superset.simulator(curve, v)(v))
@@ -342,3 +342,16 @@ def test_the_rule_tries_every_candidate_that_passes_the_bic_best_first():
     assert choose(cands, base_bic, base_cv, bic_threshold=15.0) is None
     # of two that pass both, the lower BIC wins, whatever their order
     assert choose(cands[::-1], base_bic, 600.0).name == "force_baseline"
+
+
+def test_tensile_forces_beyond_the_noise_are_reported():
+    """A frictionless contact cannot pull: measured forces below -3 noise levels are reported
+    (the most negative one), smaller dips are noise."""
+    from fitting import ForceCurve
+    from fitting.diagnose import DEFAULT_CANDIDATES, _tensile_force
+
+    t = np.linspace(0.0, 1.0, 11)
+    pulled = ForceCurve(t, 1.0 - np.abs(2.0 * t - 1.0), np.r_[np.linspace(0.0, 500.0, 6), [300.0, 100.0, 0.0, -50.0, -20.0]])
+    assert _tensile_force([pulled], 5.0) == -50.0
+    assert _tensile_force([pulled], 20.0) == 0.0
+    assert "adhesion" not in DEFAULT_CANDIDATES and len(DEFAULT_CANDIDATES) == 10

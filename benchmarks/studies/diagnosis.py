@@ -53,7 +53,6 @@ CASES = {
     "area_dilation_tension": ("area_dilation", {"area_modulus": 500.0}),
     "probe_drag": (None, {"drag": 10.0}),
     "baseline_drift": (None, {"force_drift": 20.0}),
-    "adhesion": ("adhesion", {"adhesion_work": 5.0}),
 }
 
 
