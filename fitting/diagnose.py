@@ -156,7 +156,7 @@ def choose(candidates, current_bic: float, current_cv: float, bic_threshold: flo
 
 
 def superset_model(model: IndentationModel, candidates=None) -> IndentationModel:
-    """``model`` with the extensions of ``candidates`` (default: all) that apply to it (the
+    """``model`` with the extensions of ``candidates`` (default: ``DEFAULT_CANDIDATES``) that apply to it (the
     nucleus needs a cell)."""
     names = DEFAULT_CANDIDATES if candidates is None else candidates
     wanted = {CANDIDATES[n][0] for n in names} - {None}
