@@ -7,7 +7,8 @@
    cycle against the forward run alone, and value and gradient (reverse mode, checkpointed) of
    a sum-of-squares loss; goal: at most 1.5 x the forward run.
 2. Wall time of a two-parameter Levenberg-Marquardt fit of one cycle (1% noise, from
-   (0.8 G, 1.3 mu)), including compilation; goal: at most 60 s on 2 CPU cores.
+   (0.8 G, 1.3 mu)), including compilation, and of a second fit (another noise draw) with the
+   compiled residuals; goal: at most 60 s on 2 CPU cores.
 
 Cycle: thesis flat punch, 1 um at 5.1 um/s and back, Maxwell (185 Pa, 31 Pa s), gamma 31,
 25 outputs, probe steps of 0.04 um (exponential update), refinements 2 and 3.
@@ -29,6 +30,7 @@ def run(refinements, repeats):
     import numpy as np
 
     from fitting import ForceCurve, fit_least_squares
+    from fitting.fit import CompiledResiduals, value_and_jacfwd
     from fitting.model import IndentationModel
 
     t = np.linspace(0.0, 2.0 / 5.1, 25)
@@ -50,7 +52,7 @@ def run(refinements, repeats):
 
         p0 = jnp.array([185.0, 31.0])
         fwd = jax.jit(forces)
-        jac = jax.jit(lambda p: (forces(p), jax.jacfwd(forces)(p)))
+        jac = jax.jit(value_and_jacfwd(forces))  # one simulation carrying both tangents
         vjp = jax.jit(jax.value_and_grad(loss))
         timings = _common.time_interleaved({"forward": lambda: fwd(p0), "jacfwd": lambda: jac(p0), "grad": lambda: vjp(p0)},
                                            repeats=repeats, warmup=1)
@@ -62,11 +64,22 @@ def run(refinements, repeats):
         noisy = clean + 0.01 * clean.max() * np.random.default_rng(0).standard_normal(clean.size)
         data = ForceCurve(t, curve.depth_um, noisy)
         start = {"G": 148.0, "mu": 40.3, "gamma": 31.0}
+        # A fresh model and residual function each time, so the first fit compiles (or reads the
+        # persistent cache: KLU programs are cached, SuperLU's host callbacks are not); the
+        # second fit of other data reuses the compiled residuals, as a diagnosis or a sweep of
+        # curves does.
+        compiled = CompiledResiduals(IndentationModel(refinement=ref, max_depth_step=0.04).residuals(data, start), start,
+                                     offset=np.zeros(clean.size))  # an (m,) offset from the start: no recompilation later
         t0 = time.perf_counter()
-        res = fit_least_squares(IndentationModel(refinement=ref, max_depth_step=0.04).residuals(data, start), start, ("G", "mu"))
+        res = fit_least_squares(compiled, start, ("G", "mu"))
         wall = time.perf_counter() - t0
+        other = clean + 0.01 * clean.max() * np.random.default_rng(1).standard_normal(clean.size)
+        again = compiled.with_offset(jnp.asarray(other - noisy))  # residuals against the second data set
+        t0 = time.perf_counter()
+        res2 = fit_least_squares(again, start, ("G", "mu"))
+        warm = time.perf_counter() - t0
         rows_fit.append([ref, f"{wall:.1f}", res.iterations, f"{res.values['G']:.2f}", f"{res.values['mu']:.3f}",
-                         "met" if wall <= 60.0 else "not met"])
+                         "met" if wall <= 60.0 else "not met", f"{warm:.1f}", res2.iterations, "met" if warm <= 60.0 else "not met"])
         print(rows_grad[-1], rows_fit[-1], flush=True)
     return rows_grad, rows_fit
 
@@ -104,7 +117,13 @@ def main(argv=None):
         "",
         "### Two-parameter fit of one cycle (Levenberg-Marquardt, wall time including compilation)",
         "",
-        _common.markdown_table(["refinement", "wall (s)", "LM iterations", "G (Pa)", "mu (Pa s)", "goal <= 60 s"], rows_fit),
+        _common.markdown_table(["refinement", "wall (s)", "LM iterations", "G (Pa)", "mu (Pa s)", "goal <= 60 s",
+                                "second fit, compiled: wall (s)", "its LM iterations", "goal <= 60 s (compiled)"], rows_fit),
+        "",
+        "The first fit includes tracing and compiling the simulation and its forward-mode Jacobian in this process (the "
+        "persistent cache holds the KLU programs of refinement 2 from earlier runs, not SuperLU's host callbacks); the second "
+        "fits another noise draw of the same cycle with the compiled residuals (`CompiledResiduals.with_offset`). Each "
+        "Levenberg-Marquardt trial point costs one simulation carrying both tangents.",
         "",
     ]
     text = "\n".join(body)

@@ -165,7 +165,8 @@ class CompiledResiduals:
         self.values = {k: jnp.asarray(v, dtype=float) for k, v in values.items()}
         flat = lambda v: jnp.ravel(fn(v))  # noqa: E731
         self._f = jax.jit(lambda v, off: flat(v) - off)
-        self._jvp = jax.jit(lambda v, dirs: jax.vmap(lambda t: jax.jvp(flat, (v,), (t,))[1])(dirs))
+        # One simulation carries all the tangents: the primal is computed once, not once per direction.
+        self._jvp = jax.jit(lambda v, off, dirs: _value_and_tangents(lambda u: flat(u) - off, v, dirs))
         self.offset = 0.0 if offset is None else offset
 
     def with_offset(self, offset) -> "CompiledResiduals":
@@ -184,25 +185,50 @@ class CompiledResiduals:
     def __call__(self, values: dict):
         return self._f(self.full(values), jnp.asarray(self.offset, dtype=float))
 
-    def directional(self, values: dict, directions: dict):
-        """(k, m) derivatives of the residuals along ``directions`` (name -> (k,) tangents)."""
+    def value_and_directional(self, values: dict, directions: dict):
+        """The residuals (m,) and their (k, m) derivatives along ``directions`` (name -> (k,)
+        tangents), from one simulation."""
         k = len(next(iter(directions.values())))
         dirs = {n: jnp.asarray(directions.get(n, np.zeros(k)), dtype=float) for n in self.values}
-        return self._jvp(self.full(values), dirs)
+        return self._jvp(self.full(values), jnp.asarray(self.offset, dtype=float), dirs)
+
+    def directional(self, values: dict, directions: dict):
+        """(k, m) derivatives of the residuals along ``directions`` (name -> (k,) tangents)."""
+        return self.value_and_directional(values, directions)[1]
+
+
+def _value_and_tangents(fn, x, dirs):
+    """fn(x) and its derivatives along the stacked tangents ``dirs`` (leading axis k), with the
+    primal computed once (forward mode, vmapped over the tangents only)."""
+    return jax.vmap(lambda t: jax.jvp(fn, (x,), (t,)), out_axes=(None, 0))(dirs)
+
+
+def value_and_jacfwd(fn):
+    """``theta -> (fn(theta), d fn / d theta)`` for a vector ``theta``, from one forward-mode
+    pass: the simulation runs once and carries one tangent per parameter (``jax.jacfwd`` alone
+    would not return the value, and evaluating ``fn`` beside it runs the simulation twice)."""
+
+    def value_and_jac(theta):
+        theta = jnp.asarray(theta)
+        value, tangents = _value_and_tangents(fn, theta, jnp.eye(theta.size, dtype=theta.dtype))
+        return value, jnp.moveaxis(tangents, 0, -1)
+
+    return value_and_jac
 
 
 def _compiled_functions(residuals: CompiledResiduals, coords):
     def f(theta):
         return residuals(coords.unpack(jnp.asarray(theta)))
 
-    def jac(theta):
+    def value_and_jac(theta):
         theta = jnp.asarray(theta)
         k = theta.size
         tangents = [jax.jvp(coords.unpack, (theta,), (jnp.eye(k)[i],))[1] for i in range(k)]
         directions = {n: jnp.stack([jnp.asarray(t[n], dtype=float) for t in tangents]) for n in tangents[0]}
-        return residuals.directional(coords.unpack(theta), directions).T
+        value, d = residuals.value_and_directional(coords.unpack(theta), directions)
+        return value, d.T
 
-    return f, jac
+    return f, value_and_jac
 
 
 def fit_least_squares(
@@ -225,17 +251,17 @@ def fit_least_squares(
     if isinstance(residuals, CompiledResiduals):
         if method != "lm":
             raise ParameterError(f"method = {method!r}: CompiledResiduals are fitted by the host loop, method='lm'")
-        f, jac = _compiled_functions(residuals, coords)
+        f, fj = _compiled_functions(residuals, coords)
     else:
-        f = jax.jit(lambda th: jnp.ravel(residuals(coords.unpack(th))))
-        jac = jax.jit(jax.jacfwd(lambda th: jnp.ravel(residuals(coords.unpack(th)))))
+        flat = lambda th: jnp.ravel(residuals(coords.unpack(th)))  # noqa: E731
+        f, fj = jax.jit(flat), jax.jit(value_and_jacfwd(flat))
     theta0 = coords.theta(initial)
     if method == "lm":
-        theta, r, J, iterations, converged, message = _levenberg_marquardt(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps,
+        theta, r, J, iterations, converged, message = _levenberg_marquardt(fj, theta0, rtol=rtol, atol=atol, max_steps=max_steps,
                                                                              progress=progress)
     elif method == "optimistix":
-        theta, iterations, converged, message = _optimistix_lm(f, jac, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
-        r, J = np.asarray(f(theta)), np.asarray(jac(theta))
+        theta, iterations, converged, message = _optimistix_lm(f, fj, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
+        r, J = (np.asarray(a) for a in fj(theta))
     else:
         raise ParameterError(f"method = {method!r}; expected 'lm' or 'optimistix'")
     if not converged and throw:
@@ -275,15 +301,16 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     )
 
 
-def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10, progress=None):
-    """Host-side Levenberg-Marquardt on jitted residual and forward-mode Jacobian functions
-    (Marquardt's diagonal scaling). Converged when the step is below atol + rtol |theta|, or
-    when an accepted step lowers the cost by less than ``ftol`` of itself (a parameter drifting
-    towards a bound of its transform, e.g. a modulus the data do not need going to zero)."""
-    r = np.asarray(f(theta))
+def _levenberg_marquardt(fj, theta, *, rtol, atol, max_steps, ftol=1e-10, progress=None):
+    """Host-side Levenberg-Marquardt on a jitted ``theta -> (residuals, Jacobian)`` (forward
+    mode, one simulation per trial point: its tangents cost far less than a second run, so
+    they are computed with every trial, accepted or not). Marquardt's diagonal scaling.
+    Converged when the step is below atol + rtol |theta|, or when an accepted step lowers the
+    cost by less than ``ftol`` of itself (a parameter drifting towards a bound of its
+    transform, e.g. a modulus the data do not need going to zero)."""
+    r, J = (np.asarray(a) for a in fj(theta))
     if not np.all(np.isfinite(r)):
         return theta, r, np.full((r.size, theta.size), np.nan), 0, False, "the simulation fails at the initial values"
-    J = np.asarray(jac(theta))
     if not np.all(np.isfinite(J)):
         return theta, r, J, 0, False, "the Jacobian is not finite at the initial values"
     cost, lam = float(r @ r), 1e-3
@@ -291,11 +318,11 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10, pr
         A, g = J.T @ J, J.T @ r
         step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-300), -g)
         trial = theta + step
-        r_new = np.asarray(f(trial))
+        r_new, J_new = (np.asarray(a) for a in fj(trial))
         cost_new = float(r_new @ r_new)
         if progress is not None:
             progress(it, cost=f"{min(cost, cost_new):.4g}")
-        J_new = np.asarray(jac(trial)) if np.isfinite(cost_new) and cost_new < cost else None
+        J_new = J_new if np.isfinite(cost_new) and cost_new < cost else None
         if J_new is not None and not np.all(np.isfinite(J_new)):
             # the simulation runs there but its sensitivities do not: treat it as a failed trial
             J_new, cost_new = None, np.inf
@@ -315,7 +342,7 @@ def _levenberg_marquardt(f, jac, theta, *, rtol, atol, max_steps, ftol=1e-10, pr
     return theta, r, J, max_steps, False, f"did not converge in {max_steps} steps (cost {cost:.6g}, damping {lam:.3g})"
 
 
-def _optimistix_lm(f, jac, theta0, *, rtol, atol, max_steps):
+def _optimistix_lm(f, fj, theta0, *, rtol, atol, max_steps):
     """optimistix's Levenberg-Marquardt. The residual's linearisation is handed over as the
     materialised forward-mode Jacobian (a custom JVP), so optimistix transposes a matrix
     product, not the implicit solves inside the simulation."""
@@ -328,7 +355,8 @@ def _optimistix_lm(f, jac, theta0, *, rtol, atol, max_steps):
     @fn.defjvp
     def _fn_jvp(primals, tangents):
         (theta,), (dtheta,) = primals, tangents
-        return f(theta), jac(theta) @ dtheta
+        r, J = fj(theta)
+        return r, J @ dtheta
 
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     sol = optx.least_squares(lambda th, _: fn(th), solver, jnp.asarray(theta0), max_steps=max_steps, throw=False)
