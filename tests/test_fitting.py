@@ -115,6 +115,39 @@ def test_levenberg_marquardt_against_linear_least_squares_with_a_tied_parameter(
         fit_least_squares(lambda v: v["a"], {"a": 1.0}, ("a",), tied={"a": lambda v: v["a"]})
 
 
+def test_value_and_jacobian_come_from_one_evaluation():
+    """value_and_jacfwd and CompiledResiduals.value_and_directional return the value and the
+    closed-form derivatives (to 1e-12) and trace the residual function once: one simulation
+    carries every tangent (evaluating the value beside jax.jacfwd would run it twice)."""
+    import jax
+
+    from fitting.fit import CompiledResiduals, value_and_jacfwd
+
+    x = jnp.linspace(0.0, 1.0, 7)
+    calls = []
+
+    def fn(theta):
+        calls.append(1)
+        return theta[0] * jnp.exp(-theta[1] * x)
+
+    theta = jnp.array([2.0, 0.5])
+    value, jac = jax.jit(value_and_jacfwd(fn))(theta)
+    assert len(calls) == 1
+    e = np.exp(-0.5 * np.asarray(x))
+    np.testing.assert_allclose(value, 2.0 * e, rtol=1e-12)
+    np.testing.assert_allclose(jac, np.stack([e, -2.0 * np.asarray(x) * e], axis=1), rtol=1e-12, atol=1e-14)
+
+    calls.clear()
+    offset = np.linspace(-1.0, 1.0, 7)
+    res = CompiledResiduals(lambda v: fn(jnp.stack([v["A"], v["k"]])), {"A": 2.0, "k": 0.5}, offset=np.zeros(7))
+    shifted = res.with_offset(jnp.asarray(offset))
+    value, d = shifted.value_and_directional({"A": 2.0, "k": 0.5}, {"k": np.array([1.0, 3.0])})
+    assert len(calls) == 1
+    np.testing.assert_allclose(value, 2.0 * e - offset, rtol=1e-12)
+    np.testing.assert_allclose(d, np.stack([-2.0 * np.asarray(x) * e, -6.0 * np.asarray(x) * e]), rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(shifted({"A": 2.0, "k": 0.5}), value, rtol=1e-14)
+
+
 def _line_data(seed=3, n=21):
     x = np.linspace(0.0, 1.0, n)
     y = 2.0 * x + 0.7 + 0.05 * np.random.default_rng(seed).standard_normal(n)
