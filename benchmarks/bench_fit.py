@@ -24,7 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _common  # noqa: E402
 
 
-def run(refinements, repeats):
+def run(refinements, repeats, fit_repeats=5):
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -66,20 +66,25 @@ def run(refinements, repeats):
         start = {"G": 148.0, "mu": 40.3, "gamma": 31.0}
         # A fresh model and residual function each time, so the first fit compiles (or reads the
         # persistent cache: KLU programs are cached, SuperLU's host callbacks are not); the
-        # second fit of other data reuses the compiled residuals, as a diagnosis or a sweep of
+        # later fits of other data reuse the compiled residuals, as a diagnosis or a batch of
         # curves does.
         compiled = CompiledResiduals(IndentationModel(refinement=ref, max_depth_step=0.04).residuals(data, start), start,
                                      offset=np.zeros(clean.size))  # an (m,) offset from the start: no recompilation later
         t0 = time.perf_counter()
         res = fit_least_squares(compiled, start, ("G", "mu"))
         wall = time.perf_counter() - t0
-        other = clean + 0.01 * clean.max() * np.random.default_rng(1).standard_normal(clean.size)
-        again = compiled.with_offset(jnp.asarray(other - noisy))  # residuals against the second data set
-        t0 = time.perf_counter()
-        res2 = fit_least_squares(again, start, ("G", "mu"))
-        warm = time.perf_counter() - t0
+        walls, iters = [], []
+        for seed in range(1, fit_repeats + 1 if ref == refinements[0] else 2):
+            other = clean + 0.01 * clean.max() * np.random.default_rng(seed).standard_normal(clean.size)
+            again = compiled.with_offset(jnp.asarray(other - noisy))  # residuals against another noise draw
+            t0 = time.perf_counter()
+            iters.append(fit_least_squares(again, start, ("G", "mu")).iterations)
+            walls.append(time.perf_counter() - t0)
+        warm = float(np.median(walls))
+        spread = f"{warm:.1f} ({min(walls):.1f}-{max(walls):.1f}; {len(walls)} fits)" if len(walls) > 1 else f"{warm:.1f} (1 fit)"
         rows_fit.append([ref, f"{wall:.1f}", res.iterations, f"{res.values['G']:.2f}", f"{res.values['mu']:.3f}",
-                         "met" if wall <= 60.0 else "not met", f"{warm:.1f}", res2.iterations, "met" if warm <= 60.0 else "not met"])
+                         "met" if wall <= 60.0 else "not met", spread, ", ".join(map(str, iters)),
+                         "met" if warm <= 60.0 else "not met"])
         print(rows_grad[-1], rows_fit[-1], flush=True)
     return rows_grad, rows_fit
 
@@ -95,7 +100,8 @@ def main(argv=None):
     enable_compilation_cache()
     refinements = tuple(int(r) for r in args.refinements.split(","))
     refinements, repeats = ((2,), 3) if args.quick else (refinements, args.repeats)
-    rows_grad, rows_fit = run(refinements, repeats)
+    fit_repeats = 2 if args.quick else 5
+    rows_grad, rows_fit = run(refinements, repeats, fit_repeats)
     info = _common.machine_info()
     body = [
         "## Gradients and fits (`benchmarks/bench_fit.py`)",
@@ -118,11 +124,12 @@ def main(argv=None):
         "### Two-parameter fit of one cycle (Levenberg-Marquardt, wall time including compilation)",
         "",
         _common.markdown_table(["refinement", "wall (s)", "LM iterations", "G (Pa)", "mu (Pa s)", "goal <= 60 s",
-                                "second fit, compiled: wall (s)", "its LM iterations", "goal <= 60 s (compiled)"], rows_fit),
+                                "later fits, compiled: wall (s), median (min-max)", "their LM iterations", "goal <= 60 s (compiled)"], rows_fit),
         "",
         "The first fit includes tracing and compiling the simulation and its forward-mode Jacobian in this process (the "
-        "persistent cache holds the KLU programs of refinement 2 from earlier runs, not SuperLU's host callbacks); the second "
-        "fits another noise draw of the same cycle with the compiled residuals (`CompiledResiduals.with_offset`). Each "
+        "persistent cache holds the KLU programs of refinement 2 from earlier runs, not SuperLU's host callbacks); the later "
+        f"fits ({fit_repeats} at the first refinement, 1 at the next) fit other noise draws of the same cycle with the compiled residuals "
+        "(`CompiledResiduals.with_offset`), each from (0.8 G, 1.3 mu). Each "
         "Levenberg-Marquardt trial point costs one simulation carrying both tangents.",
         "",
     ]
