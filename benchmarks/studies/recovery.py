@@ -3,6 +3,7 @@
     python benchmarks/studies/recovery.py seeds [N]      # 20 noise seeds at (185 Pa, 31 Pa s)
     python benchmarks/studies/recovery.py table-iv       # Table IV's other two activation levels
     python benchmarks/studies/recovery.py coverage       # the seeds' acceptance counts from the stored fits
+    python benchmarks/studies/recovery.py refit [SEED ...]  # are stored fits optima? refit from them and from the truth
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -19,7 +20,7 @@ import time
 
 import numpy as np
 
-from fitting import ForceCurve, fit_least_squares, fit_multistart
+from fitting import CompiledResiduals, ForceCurve, fit_least_squares, fit_multistart
 from fitting.fit import t_quantile_95
 from fitting.model import IndentationModel
 from jaxcell._atomic import write_text_atomic
@@ -150,6 +151,22 @@ def seeds(n=20, G=185.0, mu=31.0):
         print(json.dumps(rec), flush=True)
 
 
+def refit(seed_list, G=185.0, mu=31.0, tol=1e-9):
+    """Whether stored seed fits are optima: each seed refitted with step tolerance ``tol`` from
+    its stored result and from the truth (printed, not stored)."""
+    records = {r["seed"]: r for r in _load(os.path.join(HERE, "results", "recovery_seeds.json"))}
+    truth, curve = truth_curve(G, mu), _cycle()
+    for seed in seed_list:
+        noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
+        data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+        stored = {"G": records[seed]["values"]["G"], "mu": records[seed]["values"]["mu"], "gamma": 31.0}
+        residual = CompiledResiduals(FIT_MODEL.residuals(data, stored), stored, offset=np.zeros(truth.size))
+        for name, start in (("stored", stored), ("truth", {"G": G, "mu": mu, "gamma": 31.0})):
+            res = fit_least_squares(residual, start, ("G", "mu"), rtol=tol, atol=tol, throw=False)
+            print(json.dumps({"seed": seed, "from": name, "values": res.values, "cost": res.cost, "iterations": res.iterations,
+                              "ci95": res.ci95, "rmse_pN": res.rmse, "message": res.message}), flush=True)
+
+
 def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
     """Cases 2 and 3 of Table IV (case 1 is the seeds study): the whole cycle with G and mu free
     and the downstroke with tau held, from finer-mesh data; ``downstroke_free`` adds the
@@ -199,5 +216,7 @@ if __name__ == "__main__":
         table_iv()
     elif what == "coverage":
         print(json.dumps(coverage(_load(os.path.join(HERE, "results", "recovery_seeds.json"))), indent=1))
+    elif what == "refit":
+        refit([int(a) for a in sys.argv[2:]] or [0, 10])
     else:
-        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv or coverage")
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage or refit")
