@@ -166,14 +166,14 @@ class CompiledResiduals:
         flat = lambda v: jnp.ravel(fn(v))  # noqa: E731
         self._f = jax.jit(lambda v, off: flat(v) - off)
         # One simulation carries all the tangents: the primal is computed once, not once per direction.
-        self._jvp = jax.jit(lambda v, off, dirs: _value_and_tangents(lambda u: flat(u) - off, v, dirs))
+        self._value_and_jvp = jax.jit(lambda v, off, dirs: _value_and_tangents(lambda u: flat(u) - off, v, dirs))
         self.offset = 0.0 if offset is None else offset
 
     def with_offset(self, offset) -> "CompiledResiduals":
         """The same compiled residuals minus a fixed ``offset`` (m,) (e.g. a mesh correction:
         the difference a finer mesh makes), without recompiling."""
         out = object.__new__(CompiledResiduals)
-        out.values, out._f, out._jvp, out.offset = self.values, self._f, self._jvp, offset
+        out.values, out._f, out._value_and_jvp, out.offset = self.values, self._f, self._value_and_jvp, offset
         return out
 
     def full(self, values: dict) -> dict:
@@ -190,7 +190,7 @@ class CompiledResiduals:
         tangents), from one simulation."""
         k = len(next(iter(directions.values())))
         dirs = {n: jnp.asarray(directions.get(n, np.zeros(k)), dtype=float) for n in self.values}
-        return self._jvp(self.full(values), jnp.asarray(self.offset, dtype=float), dirs)
+        return self._value_and_jvp(self.full(values), jnp.asarray(self.offset, dtype=float), dirs)
 
     def directional(self, values: dict, directions: dict):
         """(k, m) derivatives of the residuals along ``directions`` (name -> (k,) tangents)."""
