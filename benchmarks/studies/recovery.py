@@ -111,6 +111,12 @@ def coverage(records, G=185.0, mu=31.0) -> dict:
     return out
 
 
+def _noisy(truth, curve, seed) -> ForceCurve:
+    """The study's data: ``truth`` plus Gaussian noise of ``NOISE`` times its peak (noise ``seed``)."""
+    noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
+    return ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+
+
 def seeds(n=20, G=185.0, mu=31.0):
     path = os.path.join(HERE, "results", "recovery_seeds.json")
     records = _load(path)
@@ -124,8 +130,7 @@ def seeds(n=20, G=185.0, mu=31.0):
     for seed in range(n):
         if seed in done:
             continue
-        noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
-        data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+        data = _noisy(truth, curve, seed)
         residual_of = residual_of or FIT_MODEL.residuals
         t0 = time.perf_counter()
         # the refinement-3 run fails at a few parameter points (Newton cut back to dt_min at the
@@ -157,8 +162,7 @@ def refit(seed_list, G=185.0, mu=31.0, tol=1e-9):
     records = {r["seed"]: r for r in _load(os.path.join(HERE, "results", "recovery_seeds.json"))}
     truth, curve = truth_curve(G, mu), _cycle()
     for seed in seed_list:
-        noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
-        data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+        data = _noisy(truth, curve, seed)
         stored = {"G": records[seed]["values"]["G"], "mu": records[seed]["values"]["mu"], "gamma": 31.0}
         residual = CompiledResiduals(FIT_MODEL.residuals(data, stored), stored, offset=np.zeros(truth.size))
         for name, start in (("stored", stored), ("truth", {"G": G, "mu": mu, "gamma": 31.0})):
@@ -178,8 +182,7 @@ def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=Fa
     down = slice(0, POINTS // 2 + 1)
     for G, mu in cases:
         truth = truth_curve(G, mu)
-        noisy = truth + NOISE * truth.max() * np.random.default_rng(seed).standard_normal(truth.size)
-        data = ForceCurve(curve.time_s, curve.depth_um, noisy, dict(curve.meta))
+        data = _noisy(truth, curve, seed)
         start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
         r = FIT_MODEL.residuals(data, start)
         tau = mu / G
