@@ -7,8 +7,8 @@
    cycle against the forward run alone, and value and gradient (reverse mode, checkpointed) of
    a sum-of-squares loss; goal: at most 1.5 x the forward run.
 2. Wall time of a two-parameter Levenberg-Marquardt fit of one cycle (1% noise, from
-   (0.8 G, 1.3 mu)), including compilation, and of a second fit (another noise draw) with the
-   compiled residuals; goal: at most 60 s on 2 CPU cores.
+   (0.8 G, 1.3 mu)), including compilation, and of later fits (other noise draws; 5 at the
+   first refinement, 1 at the next) with the compiled residuals; goal: at most 60 s on 2 CPU cores.
 
 Cycle: thesis flat punch, 1 um at 5.1 um/s and back, Maxwell (185 Pa, 31 Pa s), gamma 31,
 25 outputs, probe steps of 0.04 um (exponential update), refinements 2 and 3.
