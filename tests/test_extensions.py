@@ -126,22 +126,42 @@ def test_stiffening_is_validated():
 
 
 # -- probe compliance -------------------------------------------------------------------------
-def test_probe_compliance_indents_by_the_measured_depth_minus_the_deflection():
-    """With compliance c (um/pN) the cell is indented by the measured depth minus c x the
-    measured force: the model equals the base model run on that depth (to 1e-9 pN)."""
+def test_probe_compliance_indents_by_the_measured_depth_minus_the_deflection_under_its_own_force():
+    """With compliance c (um/pN) the cell is indented by the measured depth minus c x the force
+    the model itself gives (a fixed point), not the measured force: the result equals the base
+    model run on depth - c x that force (to the iteration's tolerance, 1e-4 of the peak), and
+    noise on the measured force (here +-30 pN) leaves it unchanged to that tolerance."""
+    from fitting import ForceCurve
+    from fitting.model import COMPLIANCE_TOL, IndentationModel
+
+    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    measured = 300.0 * np.sin(np.pi * t / t[-1])  # measured forces (pN)
+    noisy = measured + 30.0 * np.random.default_rng(3).standard_normal(t.size)
+    c = 4e-4
+    model = IndentationModel(refinement=2, max_depth_step=0.05)
+    v = model.defaults()
+    with_compliance = np.asarray(model.simulator(ForceCurve(t, depth, measured), v)({**v, "compliance": c}))
+    tol = COMPLIANCE_TOL * np.max(np.abs(with_compliance))
+    shifted = np.asarray(model.simulator(ForceCurve(t, depth - c * with_compliance, measured), v)(v))
+    assert np.max(np.abs(with_compliance - shifted)) < 3.0 * tol
+    from_noisy = np.asarray(model.simulator(ForceCurve(t, depth, noisy), v)({**v, "compliance": c}))
+    assert np.max(np.abs(from_noisy - with_compliance)) < 3.0 * tol
+    assert np.max(np.abs(with_compliance - np.asarray(model.simulator(ForceCurve(t, depth, measured), v)(v)))) > 1.0
+
+
+def test_probe_compliance_that_does_not_settle_is_a_failed_run():
+    """A compliance so large that the fixed point diverges (c x the instantaneous stiffness
+    well above 1) gives non-finite forces, which the optimisers reject, not a wrong curve."""
     from fitting import ForceCurve
     from fitting.model import IndentationModel
 
     t = np.linspace(0.0, 2.0 / 5.1, 9)
     depth = 1.0 - np.abs(5.1 * t - 1.0)
-    force = 300.0 * np.sin(np.pi * t / t[-1])  # measured forces (pN)
-    c = 4e-4
     model = IndentationModel(refinement=2, max_depth_step=0.05)
     v = model.defaults()
-    with_compliance = np.asarray(model.simulator(ForceCurve(t, depth, force), v)({**v, "compliance": c}))
-    shifted = np.asarray(model.simulator(ForceCurve(t, depth - c * force, force), v)(v))
-    assert np.max(np.abs(with_compliance - shifted)) < 1e-9
-    assert np.max(np.abs(with_compliance - np.asarray(model.simulator(ForceCurve(t, depth, force), v)(v)))) > 1.0
+    out = np.asarray(model.simulator(ForceCurve(t, depth, np.zeros_like(t)), v)({**v, "compliance": 0.05}))
+    assert not np.all(np.isfinite(out))
 
 
 # -- fits compiled once over a superset of parameters -----------------------------------------

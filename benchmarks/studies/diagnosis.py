@@ -64,16 +64,14 @@ def _template():
 
 
 def synthetic(case: str, seed: int = 0) -> tuple[ForceCurve, float]:
-    """The noisy curve of ``case`` and its noise level (pN). Probe compliance is simulated
-    by fixed-point iteration on the force (the cell sees the depth minus c x force)."""
+    """The noisy curve of ``case`` and its noise level (pN). With a probe compliance the
+    model finds the force it carries itself (the cell sees the depth minus c x that force)."""
     ext, truth = CASES[case]
     model = IndentationModel(refinement=DATA_REF, max_depth_step=0.01, extensions=(ext,) if ext else ())
     template = _template()
     values = {**model.defaults(), **TRUTH, **truth}
-    force = np.zeros_like(template.time_s)
-    for _ in range(6 if "compliance" in truth else 1):
-        curve = ForceCurve(template.time_s, template.depth_um, force)
-        force = np.asarray(model.simulator(curve, values)(values))
+    curve = ForceCurve(template.time_s, template.depth_um, np.zeros_like(template.time_s))
+    force = np.asarray(model.simulator(curve, values)(values))
     sigma = NOISE * float(np.max(force))
     noisy = force + sigma * np.random.default_rng(seed).standard_normal(force.size)
     return ForceCurve(template.time_s, template.depth_um, noisy), sigma
