@@ -45,8 +45,10 @@ INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "fo
 #: at most this many simulations per evaluation with a probe compliance, each on the depth
 #: corrected by a force relaxed from the previous ones (Aitken), until a simulation's force
 #: differs from the one it was given by less than ``COMPLIANCE_TOL`` of its peak; an
-#: evaluation that does not settle is a failed run.
-COMPLIANCE_ITERATIONS, COMPLIANCE_TOL = 10, 1e-4
+#: evaluation that does not settle is a failed run. At c = 0 one run is made, and the
+#: derivative with respect to c uses the measured force in place of the model's (they agree
+#: where the model fits; elsewhere the first optimiser step in c is off in length, not sign).
+COMPLIANCE_ITERATIONS, COMPLIANCE_TOL = 12, 1e-6
 
 
 #: Extensions of the Maxwell cell (the diagnosis candidates), each a real change of the jaxcell
@@ -240,7 +242,7 @@ class IndentationModel:
 
             start = {"force": measured_force, "simulated": measured_force, "r": jnp.zeros_like(measured_force),
                      "omega": jnp.asarray(1.0), "ok": jnp.asarray(True), "k": jnp.asarray(0), "change": jnp.asarray(jnp.inf)}
-            kind = "lax" if adjoint == "forward" else "checkpointed"
+            kind = "lax" if adjoint == "forward" else "bounded"  # bounded: reverse mode keeps the runs' residuals, no rerun
             out = eqxi.while_loop(again, once, start, max_steps=COMPLIANCE_ITERATIONS, kind=kind)
             # A run that fails (e.g. at an optimiser's trial point) or a compliance that does not
             # settle gives non-finite forces, which the optimisers reject; jaxcell itself never
