@@ -150,6 +150,40 @@ def test_probe_compliance_indents_by_the_measured_depth_minus_the_deflection_und
     assert np.max(np.abs(with_compliance - np.asarray(model.simulator(ForceCurve(t, depth, measured), v)(v)))) > 1.0
 
 
+def test_probe_compliance_derivatives_follow_the_fixed_point():
+    """d(loss)/d(G, mu, c) at c = 2e-4 um/pN, through the iterated runs, by forward mode and by
+    reverse mode (a bounded loop), against central differences: relative 2e-4 (the fixed point
+    is settled to 1e-6 of the peak; differences of 1e-3 of G and mu, 1e-7 um/pN of c). The two
+    modes agree to 1e-8."""
+    import jax
+    import jax.numpy as jnp
+
+    from fitting import ForceCurve
+    from fitting.model import IndentationModel
+
+    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    measured = 300.0 * np.sin(np.pi * t / t[-1])
+    grads = {}
+    for adjoint in ("forward", "reverse"):
+        model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint=adjoint)
+        v = model.defaults()
+        simulate = model.simulator(ForceCurve(t, depth, measured), v)
+
+        def loss(p, simulate=simulate, v=v):
+            return jnp.sum((simulate({**v, "G": p[0], "mu": p[1], "compliance": p[2]}) - measured) ** 2)
+
+        p = jnp.array([185.0, 31.0, 2e-4])
+        grads[adjoint] = np.asarray(jax.jacfwd(loss)(p) if adjoint == "forward" else jax.grad(loss)(p))
+    fd = []
+    for i, h in enumerate((0.185, 0.031, 1e-7)):
+        e = np.zeros(3)
+        e[i] = h
+        fd.append((float(loss(p + e)) - float(loss(p - e))) / (2.0 * h))
+    assert np.max(np.abs(grads["forward"] / np.array(fd) - 1.0)) < 2e-4
+    assert np.max(np.abs(grads["reverse"] / grads["forward"] - 1.0)) < 1e-8
+
+
 def test_probe_compliance_that_does_not_settle_is_a_failed_run():
     """A compliance so large that the fixed point diverges (c x the instantaneous stiffness
     well above 1) gives non-finite forces, which the optimisers reject, not a wrong curve."""
