@@ -129,7 +129,7 @@ def test_stiffening_is_validated():
 def test_probe_compliance_indents_by_the_measured_depth_minus_the_deflection_under_its_own_force():
     """With compliance c (um/pN) the cell is indented by the measured depth minus c x the force
     the model itself gives (a fixed point), not the measured force: the result equals the base
-    model run on depth - c x that force (to the iteration's tolerance, 1e-4 of the peak), and
+    model run on depth - c x that force (to 3x the iteration's tolerance, 1e-6 of the peak), and
     noise on the measured force (here +-30 pN) leaves it unchanged to that tolerance."""
     from fitting import ForceCurve
     from fitting.model import COMPLIANCE_TOL, IndentationModel
