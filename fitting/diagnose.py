@@ -93,6 +93,7 @@ class Diagnosis:
     statement: str
     mesh_correction: np.ndarray | None = None  # finer minus fit mesh (scaled residual units) at the base fit
     tensile_force_pN: float = 0.0  # the most tensile measured force (pN, <= 0), beyond three noise levels; 0 if none
+    ties: tuple = ()  # per effect added with rivals within ``tie_bic``: (its name, ((rival, BIC - the added one's), ...))
 
     def to_json(self, scale: float = 1.0) -> dict:
         def fit_json(f):
@@ -113,6 +114,7 @@ class Diagnosis:
                  "error": c.error} for c in first],
             "rounds": rounds, "statement": self.statement, "tensile_force_pN": self.tensile_force_pN,
             "mesh_correction_max": None if self.mesh_correction is None else float(np.max(np.abs(self.mesh_correction))),
+            "indistinguishable": {name: [{"name": n, "delta_bic": d} for n, d in rivals] for name, rivals in self.ties},
         }
 
 
@@ -144,15 +146,30 @@ def cv_rmse(res: FitResult, folds: int = 4, scheme: str = "interleaved") -> floa
     return float(np.sqrt(np.mean(e * e)))
 
 
+def passing(candidates, current_bic: float, current_cv: float, bic_threshold: float = 10.0) -> list:
+    """The fully fitted ``candidates`` that lower the BIC by more than ``bic_threshold`` and
+    also the cross-validation error."""
+    return [c for c in candidates if c.fully_fitted and np.isfinite(c.bic)
+            and c.bic < current_bic - bic_threshold and c.cv_rmse < current_cv]
+
+
 def choose(candidates, current_bic: float, current_cv: float, bic_threshold: float = 10.0) -> Candidate | None:
-    """The effect to add: of the fully fitted ``candidates`` that lower the BIC by more than
-    ``bic_threshold`` and also the cross-validation error, the one of lowest BIC; ``None``
-    when none passes both. Every candidate that passes the BIC test is tried against the
+    """The effect to add: of the ``passing`` candidates, the one of lowest BIC; ``None``
+    when none passes both tests. Every candidate that passes the BIC test is tried against the
     cross-validation, best first, so a BIC winner that fails it does not hide a runner-up
     that passes."""
-    passing = [c for c in candidates if c.fully_fitted and np.isfinite(c.bic)
-               and c.bic < current_bic - bic_threshold and c.cv_rmse < current_cv]
-    return min(passing, key=lambda c: c.bic) if passing else None
+    ok = passing(candidates, current_bic, current_cv, bic_threshold)
+    return min(ok, key=lambda c: c.bic) if ok else None
+
+
+def indistinguishable(candidates, chosen: Candidate, current_bic: float, current_cv: float, bic_threshold: float = 10.0,
+                      tie_bic: float = 2.0) -> tuple:
+    """The other ``passing`` candidates whose BIC is within ``tie_bic`` of the ``chosen`` one's,
+    as ((name, BIC - the chosen one's), ...), closest first: effects the data cannot tell
+    from the one added (a BIC difference under 2 is barely worth a mention)."""
+    rivals = [(c.name, c.bic - chosen.bic) for c in passing(candidates, current_bic, current_cv, bic_threshold)
+              if c.name != chosen.name and c.bic - chosen.bic <= tie_bic]
+    return tuple(sorted(rivals, key=lambda r: r[1]))
 
 
 def superset_model(model: IndentationModel, candidates=None) -> IndentationModel:
@@ -172,24 +189,54 @@ def _absent(values: dict) -> dict:
     return out
 
 
-def finer_mesh_correction(model: IndentationModel, curves, scales, residual: CompiledResiduals, values: dict) -> np.ndarray:
-    """(finer mesh - fit mesh) simulated forces / scale at ``values``, concatenated over the
-    curves: the fit mesh's forces are read off the compiled joint ``residual`` (offset zero),
-    the finer ones come from ``model.refined``."""
-    base_values = {k: values[k] for k in model.defaults()}
-    coarse = np.asarray(residual(values))  # (simulated - measured) / scale on the fit mesh
-    delta, start = [], 0
-    for c, s in zip(curves, scales):
-        fine = np.asarray(jax.jit(model.refined(c).simulator(c, base_values))(base_values))
-        delta.append((fine - np.asarray(c.force_pN)) / s - coarse[start:start + len(c)])
-        start += len(c)
-    return np.concatenate(delta)
+class FinerMesh:
+    """The diagnosis's ``model`` one mesh level finer (``IndentationModel.refined``), compiled
+    once per curve, beside the fit mesh's compiled joint ``residual`` (offset zero): the
+    finer mesh's scaled residuals at any values, and the defect correction (finer - fit mesh)
+    there."""
+
+    def __init__(self, model: IndentationModel, curves, scales, residual: CompiledResiduals):
+        self.curves, self.scales, self.residual = list(curves), list(scales), residual
+        values = {k: float(v) for k, v in residual.values.items()}
+        self._simulators = [jax.jit(model.refined(c).simulator(c, values)) for c in self.curves]
+
+    def residuals(self, values: dict) -> np.ndarray:
+        """(finer-mesh force - measured) / scale at ``values``, concatenated over the curves."""
+        full = self.residual.full(values)
+        return np.concatenate([(np.asarray(sim(full)) - np.asarray(c.force_pN)) / s
+                               for sim, c, s in zip(self._simulators, self.curves, self.scales)])
+
+    def correction(self, values: dict, finer: np.ndarray | None = None) -> np.ndarray:
+        """(finer - fit mesh) / scale at ``values`` (``finer``: the finer residuals there, if known)."""
+        finer = self.residuals(values) if finer is None else finer
+        return finer - np.asarray(self.residual(values))
+
+
+def rescored(res: FitResult, residuals: np.ndarray) -> FitResult:
+    """``res`` with its residuals, RMSE, cost and noise replaced by ``residuals`` at the same
+    values (the finer mesh's); intervals and Jacobian stay the fit's."""
+    r = np.asarray(residuals)
+    cost = float(np.sum(r * r))
+    ok = bool(np.all(np.isfinite(r)))
+    return dataclasses.replace(res, residuals=r, cost=cost if ok else float("inf"), rmse=float(np.sqrt(np.mean(r * r))) if ok else float("inf"),
+                               noise=float(np.sqrt(cost / res.dof)) if ok else float("inf"))
+
+
+def _mesh_mode(mesh_correction) -> str | None:
+    if mesh_correction is True or mesh_correction == "candidate":
+        return "candidate"
+    if mesh_correction is False or mesh_correction is None:
+        return None
+    if mesh_correction == "base":
+        return "base"
+    raise ParameterError(f"mesh_correction = {mesh_correction!r}; expected True, False, 'candidate' or 'base'")
 
 
 def diagnose(
     curves, *, model: IndentationModel | None = None, values: dict | None = None, free=("G", "mu"), candidates=None,
     folds: int = 4, alpha: float = 0.01, bic_threshold: float = 10.0, max_effects: int = 3, noise=None, max_steps: int = 40,
-    screen_steps: int = 5, full_fits: int = 3, mesh_correction: bool = True, progress=None, cv: str = "interleaved",
+    screen_steps: int = 5, full_fits: int = 3, mesh_correction: bool | str = True, progress=None, cv: str = "interleaved",
+    tie_bic: float = 2.0,
 ) -> Diagnosis:
     """Diagnose one or many force ``curves`` (fitted jointly, each scaled by its ``noise``).
 
@@ -198,13 +245,24 @@ def diagnose(
     candidate with ``screen_steps`` Levenberg-Marquardt steps from the current fit, fits the
     ``full_fits`` best (by BIC) to convergence, and adds the best of those (by BIC) that lowers
     the BIC by more than ``bic_threshold`` and the cross-validation error too (``choose``;
-    ``cv``: the folds' scheme of ``cv_rmse``).
+    ``cv``: the folds' scheme of ``cv_rmse``). Another candidate that also passes and ends
+    within ``tie_bic`` of the one added is reported as indistinguishable from it
+    (``Diagnosis.ties``, and the statement says so).
 
-    With ``mesh_correction`` the discretisation error is taken out first, so that it is not
-    mistaken for a missing effect: after the base fit, the difference between the model one
-    mesh level finer (``IndentationModel.refined``) and the fit's mesh, at the fitted values,
-    is added to the simulated forces of every later fit (a defect correction, first order in
-    the parameter change), and the base model is refitted with it."""
+    The mesh correction keeps the discretisation error from being mistaken for a missing
+    effect. The model one mesh level finer (``FinerMesh``) gives a defect correction, the
+    difference between the finer and the fit mesh's forces, which is added to the simulated
+    forces of a fit (first order in the parameter change).
+    - ``"candidate"`` (``True``, the default): the correction is taken again for every model
+      at its own values. A full fit, and the base fit, start with the correction at their
+      start (a screen's result), refit once with it taken at the first fit's result, and
+      every fit, screens included, is scored by the finer mesh's residuals at its values. An
+      effect whose force depends on the mesh (a tension rising with the area dilation is 1.4
+      times stronger at refinement 2 than at 3) is then fitted and scored with its own mesh
+      error, not the base model's.
+    - ``"base"``: one correction, at the base fit's values, for every later fit.
+    - ``False``: none (data simulated on the fit's mesh)."""
+    mode = _mesh_mode(mesh_correction)
     curves = [curves] if isinstance(curves, ForceCurve) else list(curves)
     if not curves:
         raise ParameterError("diagnose needs at least one force curve")
@@ -214,6 +272,8 @@ def diagnose(
     unknown = sorted(set(candidates or ()) - set(CANDIDATES))
     if unknown:
         raise ParameterError(f"unknown candidate(s) {unknown}; expected some of {sorted(CANDIDATES)}")
+    if not tie_bic >= 0.0:
+        raise ParameterError(f"tie_bic = {tie_bic!r}; expected a BIC difference >= 0")
     names = [n for n in (DEFAULT_CANDIDATES if candidates is None else candidates)
              if CANDIDATES[n][0] is None or model.supports(CANDIDATES[n][0])]
     superset = superset_model(model, names) if model.model == "maxwell" else model
@@ -223,10 +283,11 @@ def diagnose(
     scales = list(noise) if noise is not None else [1.0] * len(curves)
     fns = [superset.residuals(c, values) for c in curves]
     m = sum(len(c) for c in curves)
-    residual = CompiledResiduals(joint_residuals(*fns, scales=scales), values, offset=np.zeros(m))
+    uncorrected = CompiledResiduals(joint_residuals(*fns, scales=scales), values, offset=np.zeros(m))
+    finer = FinerMesh(superset, curves, scales, uncorrected) if mode else None
     say = progress or (lambda msg: None)
 
-    def fit(free_names, start, steps):
+    def fit(free_names, start, steps, residual):
         bounds = {n: (None, None) for n in free_names if n in INSTRUMENT}
         for n in free_names:
             if n in _BOUNDS:
@@ -239,6 +300,31 @@ def diagnose(
             if lo is not None and hi is not None:
                 start[n] = min(max(float(start[n]), lo + 1e-6 * (hi - lo)), hi - 1e-6 * (hi - lo))
         return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=steps)
+
+    def scored_by_finer(res):
+        """(``res`` rescored by the finer mesh, the residual corrected at its values); a
+        failed fit, or one the finer mesh cannot run, is returned as it is, with ``None``."""
+        if mode != "candidate" or not np.isfinite(res.cost):
+            return res, None
+        r = finer.residuals(res.values)
+        if not np.all(np.isfinite(r)):
+            return dataclasses.replace(res, cost=float("inf"), rmse=float("inf"), converged=False,
+                                       message="the finer mesh's simulation failed at the fitted values"), None
+        return rescored(res, r), uncorrected.with_offset(-finer.correction(res.values, r))
+
+    def full_fit(free_names, start, residual):
+        """Fit to convergence with ``residual``; in the ``candidate`` mode refit with the
+        correction taken at that result, and score by the finer mesh. Returns (fit, the
+        residual corrected at its values, or ``residual`` in the other modes)."""
+        res = fit(free_names, start, max_steps, residual)
+        if mode != "candidate" or not res.converged:
+            return res, residual
+        residual = uncorrected.with_offset(-finer.correction(res.values))
+        res = fit(free_names, res.values, max_steps, residual)
+        if not res.converged:
+            return res, residual
+        res, at_result = scored_by_finer(res)
+        return res, at_result if at_result is not None else residual
 
     def candidate_start(name, current_values, factor=1.0):
         ext, params = CANDIDATES[name]
@@ -255,39 +341,42 @@ def diagnose(
         start is scaled by ``_RESTART_FACTORS`` in turn."""
         res = None
         for factor in (1.0,) + (_RESTART_FACTORS if CANDIDATES[name][0] else ()):
-            res = fit(free_now + params, candidate_start(name, current.values, factor), screen_steps)
+            res = fit(free_now + params, candidate_start(name, current.values, factor), screen_steps, residual)
             if np.isfinite(res.cost):
                 break
             say(f"  {name}: the start x {factor:g} failed ({res.message.splitlines()[0] if res.message else 'non-finite'})")
-        return res
+        return scored_by_finer(res)
 
     free_now = list(free)
-    current = fit(free_now, values, max_steps)
+    residual = uncorrected
+    current = fit(free_now, values, max_steps, residual)
     if not current.converged:
         raise ParameterError(f"diagnose: the base model's fit did not converge: {current.message}")
     say(f"base model: RMSE {current.rmse:.4g}")
     correction = None
-    if mesh_correction:
-        correction = finer_mesh_correction(model, curves, scales, residual, current.values)
-        # simulated + correction - measured: the offset subtracted from the residual is -correction
-        residual = residual.with_offset(-correction)
-        current = fit(free_now, current.values, max_steps)
+    if mode:
+        correction = finer.correction(current.values)
+        residual = uncorrected.with_offset(-correction)  # simulated + correction - measured
+        if mode == "candidate":
+            current, residual = full_fit(free_now, current.values, residual)
+        else:
+            current = fit(free_now, current.values, max_steps, residual)
         if not current.converged:
             raise ParameterError(f"diagnose: the mesh-corrected base fit did not converge: {current.message}")
-        say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}): base model RMSE {current.rmse:.4g}")
-    before, added, rounds = current, [], []
+        say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}, {mode}): base model RMSE {current.rmse:.4g}")
+    before, added, rounds, ties = current, [], [], []
     while True:
         summary = summarise(current.residuals, depth, alpha=alpha)
         if len(added) >= max_effects:
             rounds.append((summary, ()))
             break
-        scored = []
+        scored, corrected = [], {}
         for name in names:
             params = [p for p in CANDIDATES[name][1] if p not in free_now]
             if name in added or not params:
                 continue
             try:
-                res = screen(name, params)
+                res, corrected[name] = screen(name, params)
             except Exception as exc:  # a candidate the simulation cannot run is scored out
                 scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0], False))
                 continue
@@ -302,7 +391,7 @@ def diagnose(
                 continue
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
             try:
-                res = fit(free_now + params, c.fit.values, max_steps)
+                res, corrected[c.name] = full_fit(free_now + params, c.fit.values, residual if corrected.get(c.name) is None else corrected[c.name])
             except Exception as exc:  # scored out, as in the screen
                 scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
                 continue
@@ -315,22 +404,29 @@ def diagnose(
         best = choose(scored, bic(current), cv_rmse(current, folds, cv), bic_threshold)
         if best is None:
             break
+        rivals = indistinguishable(scored, best, bic(current), cv_rmse(current, folds, cv), bic_threshold, tie_bic)
+        if rivals:
+            ties.append((best.name, rivals))
         added.append(best.name)
         free_now += [p for p in CANDIDATES[best.name][1] if p not in free_now]
         current = best.fit
-        say(f"added {best.name}: RMSE {current.rmse:.4g}")
+        residual = residual if corrected.get(best.name) is None else corrected[best.name]
+        say(f"added {best.name}: RMSE {current.rmse:.4g}" + (f" (tied with {', '.join(n for n, _ in rivals)})" if rivals else ""))
     final = summarise(current.residuals, depth, alpha=alpha)
     if not added:
         statement = ("the residual is noise and no candidate improves the fit: the base model is kept" if not final.structured
                      else "the residual has structure that no candidate explains: none is added")
     else:
         statement = f"added {', '.join(added)}; the residual is {'still structured' if final.structured else 'now noise'}"
+    for name, rivals in ties:
+        statement += (f"; the data cannot tell {name} from " + " or ".join(f"{n} (BIC {d:+.2g})" for n, d in rivals)
+                      + f", which fit{'s' if len(rivals) == 1 else ''} within {tie_bic:g} in BIC")
     tensile = _tensile_force(curves, final.noise * np.asarray(scales).min())
     if tensile < 0.0 and not (candidates and "adhesion" in candidates):
         peak = max(float(np.max(c.force_pN)) for c in curves)
         statement += (f"; the data pull on the probe (down to {tensile:.4g} pN, {-tensile / peak:.1%} of the peak force), which a "
                       "frictionless contact cannot do: adhesion is likely (the 'adhesion' candidate is tried only on request)")
-    return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction, tensile)
+    return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction, tensile, tuple(ties))
 
 
 def _tensile_force(curves, noise: float) -> float:

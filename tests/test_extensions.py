@@ -259,11 +259,13 @@ def test_the_superset_model_with_every_effect_absent_is_the_base_model():
 
 
 def test_mesh_correction_is_the_finer_minus_the_fit_mesh_forces():
-    """The diagnosis's defect correction reads the fit mesh's forces off the compiled superset
-    residuals (absent extensions, scaled by the noise): it equals (finer - fit mesh) / scale
-    from two plain simulations, to 1e-8 of the peak."""
+    """The diagnosis's defect correction (``FinerMesh``) reads the fit mesh's forces off the
+    compiled superset residuals (scaled by the noise): with the extension absent it equals
+    (finer - fit mesh) / scale from two plain base-model simulations, and with it present
+    (G_inf 20 Pa) the same from the extended model's, each to 1e-8 of the peak; the two
+    corrections differ (so a candidate's own correction is not the base model's)."""
     from fitting import CompiledResiduals, ForceCurve, joint_residuals
-    from fitting.diagnose import _absent, finer_mesh_correction, superset_model
+    from fitting.diagnose import FinerMesh, _absent, superset_model
     from fitting.model import IndentationModel
 
     t = np.linspace(0.0, 2.0 / 5.1, 9)
@@ -276,18 +278,46 @@ def test_mesh_correction_is_the_finer_minus_the_fit_mesh_forces():
     values = _absent(superset.defaults())
     scale = 2.0
     residual = CompiledResiduals(joint_residuals(superset.residuals(curve, values), scales=[scale]), values)
-    got = finer_mesh_correction(base, [curve], [scale], residual, values)
+    finer = FinerMesh(superset, [curve], [scale], residual)
+    got = finer.correction(values)
     coarse = np.asarray(base.simulator(curve, v0)(v0))
     fine_model = base.refined(curve)
     fine = np.asarray(fine_model.simulator(curve, v0)(v0))
     assert fine_model.refinement == 2
     assert np.max(np.abs(fine - coarse)) > 1e-3 * np.max(coarse)  # a real correction
     assert np.max(np.abs(got - (fine - coarse) / scale)) < 1e-8 * np.max(coarse)
+    np.testing.assert_allclose(finer.residuals(values), (fine - measured) / scale, rtol=0, atol=1e-8 * np.max(coarse))
+
+    spring = IndentationModel(refinement=1, max_depth_step=0.1, extensions=("long_term_modulus",))
+    built = {**spring.defaults(), "G_inf": 0.0}  # the values a simulator is built at set its penalty stiffness: the superset's
+    v1 = {**built, "G_inf": 20.0}
+    got1 = finer.correction({**values, "G_inf": 20.0})
+    want1 = (np.asarray(spring.refined(curve).simulator(curve, built)(v1)) - np.asarray(spring.simulator(curve, built)(v1))) / scale
+    assert np.max(np.abs(got1 - want1)) < 1e-8 * np.max(coarse)
+    assert np.max(np.abs(got1 - got)) > 1e-3 * np.max(np.abs(got))
+
+
+def test_tied_candidates_are_reported_as_indistinguishable():
+    """Of the candidates that pass both tests, those within ``tie_bic`` of the chosen one are
+    its rivals (closest first); one that fails the cross-validation, or ends further away, or
+    was only screened, is not."""
+    from fitting.diagnose import Candidate, choose, indistinguishable
+
+    cands = [Candidate("a", None, -30.0, 1.0), Candidate("b", None, -28.9, 1.0), Candidate("c", None, -29.5, 1.0),
+             Candidate("d", None, -29.9, 9.0), Candidate("e", None, -27.0, 1.0), Candidate("f", None, -29.95, 1.0, fully_fitted=False)]
+    best = choose(cands, 0.0, 2.0)
+    assert best.name == "a"
+    rivals = indistinguishable(cands, best, 0.0, 2.0, tie_bic=2.0)
+    assert [n for n, _ in rivals] == ["c", "b"]
+    assert rivals[1][1] == pytest.approx(1.1)
+    assert indistinguishable(cands, best, 0.0, 2.0, tie_bic=0.1) == ()
 
 
 def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
-    """The default diagnosis path (mesh correction on) on a tiny same-mesh problem with one
-    candidate: it runs, reports a correction and keeps the base model for noise-free data."""
+    """The default diagnosis path (mesh correction on, per candidate) on a tiny same-mesh
+    problem with one candidate: it runs, reports a correction, keeps the base model for noisy
+    data without an effect, and its fits are scored by the finer mesh: the reported residuals
+    are the refinement-2 model's at the fitted values, to 1e-9 of the peak."""
     from fitting import ForceCurve
     from fitting.diagnose import diagnose
     from fitting.model import IndentationModel
@@ -302,7 +332,13 @@ def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
     d = diagnose(curve, model=model, values={"G": 150.0, "mu": 40.0}, candidates=["force_baseline"], screen_steps=2, full_fits=1)
     assert d.mesh_correction is not None and np.all(np.isfinite(d.mesh_correction))
     assert np.max(np.abs(d.mesh_correction)) > 0.0
+    assert d.added == ()
     assert d.to_json()["after"]["rmse_pN"] > 0.0
+    built = {**model.defaults(), "G": 150.0, "mu": 40.0}  # where the diagnosis builds its simulators (penalty stiffness)
+    for fitted in (d.before, d.after):
+        fine = np.asarray(model.refined(curve).simulator(curve, built)(fitted.values)) - curve.force_pN
+        np.testing.assert_allclose(fitted.residuals, fine, rtol=0, atol=1e-9 * force.max())
+        assert fitted.rmse == pytest.approx(float(np.sqrt(np.mean(fine ** 2))), rel=1e-9)
 
 
 def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_path, capsys):

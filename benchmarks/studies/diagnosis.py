@@ -10,7 +10,8 @@ here). Exponential update, thesis flat punch, gamma 31; the probe goes to ``DEPT
 5.1 um/s, holds for ``HOLD`` s and retracts at 5.1 um/s (``POINTS`` points, the hold
 separating elastic from viscous effects); Gaussian noise of 1% of the peak.
 Cross-validation folds: ``DIAG_CV`` (interleaved; records without ``cv`` used contiguous
-blocks, which refused a hidden force baseline, so the folds were changed). A case is correct when the first added effect is the hidden one (none for ``none``) and
+blocks, which refused a hidden force baseline, so the folds were changed). Mesh correction:
+``DIAG_MESH`` (``candidate``; records without ``mesh`` used one correction at the base fit). A case is correct when the first added effect is the hidden one (none for ``none``) and
 the final RMSE is within 30% of the RMS of the noise actually drawn (``realized_noise``). Results go to
 ``benchmarks/studies/results/diagnosis.json`` (or ``DIAG_OUT``) after every case
 (atomically, reread first so that cases run side by side are all kept); finished cases are
@@ -39,6 +40,9 @@ TRUTH = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
 #: the cross-validation folds (``fitting.diagnose.cv_rmse``); records written before the
 #: interleaved folds carry no ``cv`` and used contiguous blocks
 CV = os.environ.get("DIAG_CV", "interleaved")
+#: the mesh correction's mode (``fitting.diagnose.diagnose``): records written before the
+#: per-candidate correction carry no ``mesh`` and used one correction at the base fit
+MESH = os.environ.get("DIAG_MESH", "candidate")
 
 #: hidden effect -> (model extension or None, its true values)
 CASES = {
@@ -91,7 +95,7 @@ def _is_correct(rec: dict) -> bool:
 def run(case: str) -> dict:
     curve, sigma = synthetic(case)
     t0 = time.time()
-    d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV,
+    d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV, mesh_correction=MESH,
                  progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
     out = d.to_json()
     rec = {
@@ -99,7 +103,8 @@ def run(case: str) -> dict:
         "statement": d.statement,
         "before_rmse_pN": d.before.rmse, "after_rmse_pN": d.after.rmse, "after_params": d.after.values,
         "after_ci95": {k: list(v) for k, v in d.after.ci95.items()}, "candidates": out["candidates"],
-        "wall_s": time.time() - t0, "data_refinement": DATA_REF, "fit_refinement": FIT_REF, "cv": CV,
+        "wall_s": time.time() - t0, "data_refinement": DATA_REF, "fit_refinement": FIT_REF, "cv": CV, "mesh": MESH,
+        "indistinguishable": out["indistinguishable"],
     }
     rec["correct"] = _is_correct(rec)
     return rec
@@ -112,7 +117,7 @@ def main(argv):
     for r in records:  # records written before the realized noise level was kept
         r.setdefault("noise_rms_pN", realized_noise(r["noise_pN"]))
         r["correct"] = _is_correct(r)
-    done = {r["case"] for r in records if r.get("cv", "blocks") == CV}
+    done = {r["case"] for r in records if (r.get("cv", "blocks"), r.get("mesh", "base")) == (CV, MESH)}
     for case in cases:
         if case not in CASES:
             raise SystemExit(f"unknown case {case!r}; expected some of {sorted(CASES)}")
@@ -121,7 +126,7 @@ def main(argv):
         print(f"{case}:", flush=True)
         rec = run(case)
         # reread before writing, so that runs of other cases side by side are kept
-        others = [r for r in _load(OUT) if (r["case"], r.get("cv", "blocks")) != (case, CV)]
+        others = [r for r in _load(OUT) if (r["case"], r.get("cv", "blocks"), r.get("mesh", "base")) != (case, CV, MESH)]
         _save(OUT, others + [rec])
         print(f"{case}: added {rec['added']}, RMSE {rec['before_rmse_pN']:.3g} -> {rec['after_rmse_pN']:.3g} pN "
               f"(noise {rec['noise_pN']:.3g}), {'correct' if rec['correct'] else 'WRONG'}, {rec['wall_s']:.0f} s", flush=True)
