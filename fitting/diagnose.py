@@ -72,6 +72,9 @@ _REFERENCE = {name: ref for params in EXTENSIONS.values() for name, (ref, _) in 
 _REFERENCED_SPAN = {"mu_2": (1e-3, 1e4)}
 #: factors on an extension's start tried in turn when the simulation fails at the start
 _RESTART_FACTORS = (3.0, 0.3, 10.0)
+#: a fit's mesh correction is taken again at its result, and the fit repeated, when it moved
+#: by more than this fraction of the current RMSE at some point (``diagnose``'s ``candidate`` mode)
+_RETAKE = 0.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,12 +257,13 @@ def diagnose(
     difference between the finer and the fit mesh's forces, which is added to the simulated
     forces of a fit (first order in the parameter change).
     - ``"candidate"`` (``True``, the default): the correction is taken again for every model
-      at its own values. A full fit, and the base fit, start with the correction at their
-      start (a screen's result), refit once with it taken at the first fit's result, and
-      every fit, screens included, is scored by the finer mesh's residuals at its values. An
-      effect whose force depends on the mesh (a tension rising with the area dilation is 1.4
-      times stronger at refinement 2 than at 3) is then fitted and scored with its own mesh
-      error, not the base model's.
+      at its own values. Every fit (screens, full fits, the base fit) starts with the
+      correction of the model it starts from; when the correction at its result differs from
+      that by more than a tenth of the current RMSE somewhere (``_RETAKE``), it is repeated
+      once with the correction taken there. Every fit is scored by the finer mesh's residuals
+      at its values. An effect whose force depends on the mesh (a tension rising with the
+      area dilation is 1.4 times stronger at refinement 2 than at 3) is then fitted and
+      scored with its own mesh error, not the base model's.
     - ``"base"``: one correction, at the base fit's values, for every later fit.
     - ``False``: none (data simulated on the fit's mesh)."""
     mode = _mesh_mode(mesh_correction)
@@ -301,30 +305,35 @@ def diagnose(
                 start[n] = min(max(float(start[n]), lo + 1e-6 * (hi - lo)), hi - 1e-6 * (hi - lo))
         return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=steps)
 
-    def scored_by_finer(res):
-        """(``res`` rescored by the finer mesh, the residual corrected at its values); a
-        failed fit, or one the finer mesh cannot run, is returned as it is, with ``None``."""
-        if mode != "candidate" or not np.isfinite(res.cost):
-            return res, None
+    def failed_on_finer(res):
+        return dataclasses.replace(res, cost=float("inf"), rmse=float("inf"), converged=False,
+                                   message="the finer mesh's simulation failed at the fitted values")
+
+    def settle(res, free_names, steps, residual, reference_rmse):
+        """In the ``candidate`` mode: the fit ``res`` (made with ``residual``) scored by the
+        finer mesh at its values, after one refit with the correction taken there when that
+        differs from the one it used by more than ``_RETAKE`` x ``reference_rmse`` somewhere.
+        Returns (fit, the residual corrected at its values); a failed fit (non-finite, or not
+        converged when ``steps`` is ``max_steps``) is returned as it is."""
+        def done(r):
+            return np.isfinite(r.cost) and (r.converged or steps < max_steps)
+
+        if mode != "candidate" or not done(res):
+            return res, residual
         r = finer.residuals(res.values)
         if not np.all(np.isfinite(r)):
-            return dataclasses.replace(res, cost=float("inf"), rmse=float("inf"), converged=False,
-                                       message="the finer mesh's simulation failed at the fitted values"), None
-        return rescored(res, r), uncorrected.with_offset(-finer.correction(res.values, r))
-
-    def full_fit(free_names, start, residual):
-        """Fit to convergence with ``residual``; in the ``candidate`` mode refit with the
-        correction taken at that result, and score by the finer mesh. Returns (fit, the
-        residual corrected at its values, or ``residual`` in the other modes)."""
-        res = fit(free_names, start, max_steps, residual)
-        if mode != "candidate" or not res.converged:
-            return res, residual
-        residual = uncorrected.with_offset(-finer.correction(res.values))
-        res = fit(free_names, res.values, max_steps, residual)
-        if not res.converged:
-            return res, residual
-        res, at_result = scored_by_finer(res)
-        return res, at_result if at_result is not None else residual
+            return failed_on_finer(res), residual
+        corr = finer.correction(res.values, r)
+        if np.max(np.abs(corr + np.asarray(residual.offset))) > _RETAKE * reference_rmse:
+            residual = uncorrected.with_offset(-corr)
+            res = fit(free_names, res.values, steps, residual)
+            if not done(res):
+                return res, residual
+            r = finer.residuals(res.values)
+            if not np.all(np.isfinite(r)):
+                return failed_on_finer(res), residual
+            corr = finer.correction(res.values, r)
+        return rescored(res, r), uncorrected.with_offset(-corr)
 
     def candidate_start(name, current_values, factor=1.0):
         ext, params = CANDIDATES[name]
@@ -345,7 +354,7 @@ def diagnose(
             if np.isfinite(res.cost):
                 break
             say(f"  {name}: the start x {factor:g} failed ({res.message.splitlines()[0] if res.message else 'non-finite'})")
-        return scored_by_finer(res)
+        return settle(res, free_now + params, screen_steps, residual, current.rmse)
 
     free_now = list(free)
     residual = uncorrected
@@ -357,10 +366,9 @@ def diagnose(
     if mode:
         correction = finer.correction(current.values)
         residual = uncorrected.with_offset(-correction)  # simulated + correction - measured
-        if mode == "candidate":
-            current, residual = full_fit(free_now, current.values, residual)
-        else:
-            current = fit(free_now, current.values, max_steps, residual)
+        uncorrected_rmse = current.rmse
+        current = fit(free_now, current.values, max_steps, residual)
+        current, residual = settle(current, free_now, max_steps, residual, uncorrected_rmse)
         if not current.converged:
             raise ParameterError(f"diagnose: the mesh-corrected base fit did not converge: {current.message}")
         say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}, {mode}): base model RMSE {current.rmse:.4g}")
@@ -391,7 +399,9 @@ def diagnose(
                 continue
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
             try:
-                res, corrected[c.name] = full_fit(free_now + params, c.fit.values, residual if corrected.get(c.name) is None else corrected[c.name])
+                start_residual = residual if corrected.get(c.name) is None else corrected[c.name]
+                res = fit(free_now + params, c.fit.values, max_steps, start_residual)
+                res, corrected[c.name] = settle(res, free_now + params, max_steps, start_residual, current.rmse)
             except Exception as exc:  # scored out, as in the screen
                 scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
                 continue
