@@ -216,13 +216,11 @@ class FinerMesh:
 
 
 def rescored(res: FitResult, residuals: np.ndarray) -> FitResult:
-    """``res`` with its residuals, RMSE, cost and noise replaced by ``residuals`` at the same
-    values (the finer mesh's); intervals and Jacobian stay the fit's."""
+    """``res`` with its residuals, RMSE, cost and noise replaced by the finite ``residuals`` at
+    the same values (the finer mesh's); intervals and Jacobian stay the fit's."""
     r = np.asarray(residuals)
     cost = float(np.sum(r * r))
-    ok = bool(np.all(np.isfinite(r)))
-    return dataclasses.replace(res, residuals=r, cost=cost if ok else float("inf"), rmse=float(np.sqrt(np.mean(r * r))) if ok else float("inf"),
-                               noise=float(np.sqrt(cost / res.dof)) if ok else float("inf"))
+    return dataclasses.replace(res, residuals=r, cost=cost, rmse=float(np.sqrt(np.mean(r * r))), noise=float(np.sqrt(cost / res.dof)))
 
 
 def _mesh_mode(mesh_correction) -> str | None:
@@ -320,19 +318,17 @@ def diagnose(
 
         if mode != "candidate" or not done(res):
             return res, residual
-        r = finer.residuals(res.values)
-        if not np.all(np.isfinite(r)):
-            return failed_on_finer(res), residual
-        corr = finer.correction(res.values, r)
-        if np.max(np.abs(corr + np.asarray(residual.offset))) > _RETAKE * reference_rmse:
-            residual = uncorrected.with_offset(-corr)
-            res = fit(free_names, res.values, steps, residual)
-            if not done(res):
-                return res, residual
+        for retaken in (False, True):
             r = finer.residuals(res.values)
             if not np.all(np.isfinite(r)):
                 return failed_on_finer(res), residual
             corr = finer.correction(res.values, r)
+            if retaken or np.max(np.abs(corr + np.asarray(residual.offset))) <= _RETAKE * reference_rmse:
+                break
+            residual = uncorrected.with_offset(-corr)
+            res = fit(free_names, res.values, steps, residual)
+            if not done(res):
+                return res, residual
         return rescored(res, r), uncorrected.with_offset(-corr)
 
     def candidate_start(name, current_values, factor=1.0):
@@ -399,9 +395,8 @@ def diagnose(
                 continue
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
             try:
-                start_residual = residual if corrected.get(c.name) is None else corrected[c.name]
-                res = fit(free_now + params, c.fit.values, max_steps, start_residual)
-                res, corrected[c.name] = settle(res, free_now + params, max_steps, start_residual, current.rmse)
+                res = fit(free_now + params, c.fit.values, max_steps, corrected[c.name])
+                res, corrected[c.name] = settle(res, free_now + params, max_steps, corrected[c.name], current.rmse)
             except Exception as exc:  # scored out, as in the screen
                 scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
                 continue
@@ -420,7 +415,7 @@ def diagnose(
         added.append(best.name)
         free_now += [p for p in CANDIDATES[best.name][1] if p not in free_now]
         current = best.fit
-        residual = residual if corrected.get(best.name) is None else corrected[best.name]
+        residual = corrected[best.name]
         say(f"added {best.name}: RMSE {current.rmse:.4g}" + (f" (tied with {', '.join(n for n, _ in rivals)})" if rivals else ""))
     final = summarise(current.residuals, depth, alpha=alpha)
     if not added:
