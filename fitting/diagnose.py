@@ -75,6 +75,10 @@ _RESTART_FACTORS = (3.0, 0.3, 10.0)
 #: a fit's mesh correction is taken again at its result, and the fit repeated, when it moved
 #: by more than this fraction of the current RMSE at some point (``diagnose``'s ``candidate`` mode)
 _RETAKE = 0.1
+#: how often a full fit's correction is retaken (a screen's once)
+_LEGS = 3
+#: steps of the line search between the best point the finer mesh has scored and a worse fit
+_LINE_SEARCH = (0.5, 0.25, 0.125)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,6 +227,82 @@ def rescored(res: FitResult, residuals: np.ndarray) -> FitResult:
     return dataclasses.replace(res, residuals=r, cost=cost, rmse=float(np.sqrt(np.mean(r * r))), noise=float(np.sqrt(cost / res.dof)))
 
 
+def _between(a: dict, b: dict, t: float, free, linear=()) -> dict:
+    """The point a fraction ``t`` of the way from values ``a`` to ``b`` in the ``free``
+    parameters: linear for those named in ``linear`` (fitted unbounded) or not positive at
+    both, geometric otherwise (the fits' log coordinates)."""
+    out = dict(a)
+    for n in free:
+        x, y = float(a[n]), float(b[n])
+        out[n] = x * (y / x) ** t if n not in linear and x > 0.0 and y > 0.0 else x + t * (y - x)
+    return out
+
+
+def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rmse, done, incumbent=None, legs=1, linear=(),
+            say=None):
+    """A fit ``res`` made on the corrected coarse model ``residual``, scored by the ``finer``
+    mesh at its values: returns (the fit rescored there, ``uncorrected`` corrected there).
+
+    The defect correction is first order in the parameter change, so when the coarse
+    mesh's response differs much from the finer one's (a stiff nucleus smeared over the
+    elements it cuts), the coarse optimum can land where the finer mesh fits worse than at
+    the start. Hence:
+    - when the correction at the result moved by more than ``_RETAKE`` x ``reference_rmse``
+      somewhere, it is retaken there and the fit repeated (at most ``legs`` times);
+    - a result that the finer mesh scores worse than the best point it has scored so far
+      (``incumbent``: a fit already rescored, with its residual; then the previous legs) is
+      replaced by the first point of a line search towards it (``_LINE_SEARCH``) that
+      scores better; when none does, the best point is kept and the loop stops.
+    So the finer mesh's cost never rises above the incumbent's. ``fit(free, start, steps,
+    residual)`` makes a fit (``steps`` 0: the Jacobian at ``start`` only); ``done(fit)``
+    says whether a fit finished; ``linear``: the free parameters fitted unbounded (the line
+    search is linear in them, geometric in the others); ``say(message)`` hears each leg's score."""
+    best = incumbent
+    for leg in range(legs + 1):
+        if not done(res):
+            break
+        r = finer.residuals(res.values)
+        trial = None
+        if np.all(np.isfinite(r)):
+            corr = finer.correction(res.values, r)
+            trial = (rescored(res, r), uncorrected.with_offset(-corr), corr)
+        if best is not None and (trial is None or trial[0].cost >= best[0].cost):
+            trial = None
+            for t in _LINE_SEARCH:
+                point = fit(free, _between(best[0].values, res.values, t, free, linear), 0, residual)
+                if not np.all(np.isfinite(point.residuals)):
+                    continue
+                r = finer.residuals(point.values)
+                if np.all(np.isfinite(r)) and float(r @ r) < best[0].cost:
+                    corr = finer.correction(point.values, r)
+                    note = f"the finer mesh scored the fit worse than its start: {t:g} of the way there kept"
+                    point = dataclasses.replace(point, converged=res.converged, message=note)
+                    trial = (rescored(point, r), uncorrected.with_offset(-corr), corr)
+                    break
+            if trial is None:
+                break
+        if trial is None:
+            return failed_on_finer(res), residual
+        best = trial[:2]
+        moved = np.max(np.abs(trial[2] + np.asarray(residual.offset))) > _RETAKE * reference_rmse
+        if say is not None:
+            say(f"    leg {leg}: finer-mesh RMSE {best[0].rmse:.4g}{' (line search)' if best[0].message.startswith('the finer') else ''}"
+                f"{', correction moved: retaken' if moved and leg < legs else ''}")
+        if not moved or leg == legs:
+            break
+        residual = best[1]
+        res = fit(free, best[0].values, steps, residual)
+    if best is None:
+        return res, residual
+    return best
+
+
+def failed_on_finer(res: FitResult) -> FitResult:
+    """``res`` marked as failed because the finer mesh cannot simulate its values."""
+    return dataclasses.replace(res, cost=float("inf"), rmse=float("inf"), converged=False,
+                               message="the finer mesh's simulation failed at the fitted values")
+
+
 def _mesh_mode(mesh_correction) -> str | None:
     if mesh_correction is True or mesh_correction == "candidate":
         return "candidate"
@@ -303,33 +383,15 @@ def diagnose(
                 start[n] = min(max(float(start[n]), lo + 1e-6 * (hi - lo)), hi - 1e-6 * (hi - lo))
         return fit_least_squares(residual, start, tuple(free_names), bounds=bounds, throw=False, max_steps=steps)
 
-    def failed_on_finer(res):
-        return dataclasses.replace(res, cost=float("inf"), rmse=float("inf"), converged=False,
-                                   message="the finer mesh's simulation failed at the fitted values")
-
-    def settle(res, free_names, steps, residual, reference_rmse):
-        """In the ``candidate`` mode: the fit ``res`` (made with ``residual``) scored by the
-        finer mesh at its values, after one refit with the correction taken there when that
-        differs from the one it used by more than ``_RETAKE`` x ``reference_rmse`` somewhere.
-        Returns (fit, the residual corrected at its values); a failed fit (non-finite, or not
-        converged when ``steps`` is ``max_steps``) is returned as it is."""
-        def done(r):
-            return np.isfinite(r.cost) and (r.converged or steps < max_steps)
-
-        if mode != "candidate" or not done(res):
+    def settle(res, free_names, steps, residual, reference_rmse, incumbent=None, legs=1):
+        """In the ``candidate`` mode, ``res`` settled on the finer mesh (``_settle``); a failed
+        fit (non-finite, or not converged when ``steps`` is ``max_steps``) is returned as it is
+        when there is no ``incumbent``."""
+        if mode != "candidate":
             return res, residual
-        for retaken in (False, True):
-            r = finer.residuals(res.values)
-            if not np.all(np.isfinite(r)):
-                return failed_on_finer(res), residual
-            corr = finer.correction(res.values, r)
-            if retaken or np.max(np.abs(corr + np.asarray(residual.offset))) <= _RETAKE * reference_rmse:
-                break
-            residual = uncorrected.with_offset(-corr)
-            res = fit(free_names, res.values, steps, residual)
-            if not done(res):
-                return res, residual
-        return rescored(res, r), uncorrected.with_offset(-corr)
+        return _settle(res, fit=fit, finer=finer, uncorrected=uncorrected, free=free_names, steps=steps, residual=residual,
+                       reference_rmse=reference_rmse, done=lambda r: np.isfinite(r.cost) and (r.converged or steps < max_steps),
+                       incumbent=incumbent, legs=legs, linear=INSTRUMENT, say=say if legs > 1 else None)
 
     def candidate_start(name, current_values, factor=1.0):
         ext, params = CANDIDATES[name]
@@ -364,7 +426,7 @@ def diagnose(
         residual = uncorrected.with_offset(-correction)  # simulated + correction - measured
         uncorrected_rmse = current.rmse
         current = fit(free_now, current.values, max_steps, residual)
-        current, residual = settle(current, free_now, max_steps, residual, uncorrected_rmse)
+        current, residual = settle(current, free_now, max_steps, residual, uncorrected_rmse, legs=_LEGS)
         if not current.converged:
             raise ParameterError(f"diagnose: the mesh-corrected base fit did not converge: {current.message}")
         say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}, {mode}): base model RMSE {current.rmse:.4g}")
@@ -396,11 +458,14 @@ def diagnose(
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
             try:
                 res = fit(free_now + params, c.fit.values, max_steps, corrected[c.name])
-                res, corrected[c.name] = settle(res, free_now + params, max_steps, corrected[c.name], current.rmse)
+                res, corrected[c.name] = settle(res, free_now + params, max_steps, corrected[c.name], current.rmse,
+                                                incumbent=(c.fit, corrected[c.name]), legs=_LEGS)
             except Exception as exc:  # scored out, as in the screen
                 scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
                 continue
-            if not res.converged:
+            if res is c.fit:  # the finer mesh scored no full fit better than the screen
+                res = dataclasses.replace(res, message="every full fit scored worse on the finer mesh than the screen: its point is kept")
+            if not np.isfinite(res.cost) or not (res.converged or mode == "candidate"):
                 scored[i] = Candidate(c.name, res, np.inf, np.inf, res.message, True)
             else:
                 scored[i] = Candidate(c.name, res, bic(res), cv_rmse(res, folds, cv), "", True)

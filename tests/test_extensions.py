@@ -313,6 +313,65 @@ def test_tied_candidates_are_reported_as_indistinguishable():
     assert indistinguishable(cands, best, 0.0, 2.0, tie_bic=0.1) == ()
 
 
+class _LinearMeshes:
+    """A coarse mesh whose response to x is a third of the finer mesh's: coarse residual
+    x a - d, finer 3 x a - d, so the finer mesh's least-squares optimum is x* = (a.d)/(3 a.a)."""
+
+    def __init__(self):
+        from fitting.fit import CompiledResiduals
+
+        self.a = jnp.linspace(0.5, 2.0, 12)
+        self.d = 3.0 * self.a + 0.05 * jnp.sin(7.0 * self.a)  # x* close to 1, the cost at x* not zero
+        self.coarse = CompiledResiduals(lambda v: v["x"] * self.a - self.d, {"x": 0.0}, offset=np.zeros(12))
+        self.x_star = float(self.a @ self.d / (3.0 * self.a @ self.a))
+
+    def residuals(self, values):
+        return np.asarray(3.0 * values["x"] * self.a - self.d)
+
+    def correction(self, values, finer=None):
+        finer = self.residuals(values) if finer is None else finer
+        return finer - np.asarray(self.coarse(values))
+
+    def cost(self, x):
+        r = self.residuals({"x": x})
+        return float(r @ r)
+
+
+def _linear_settle(meshes, incumbent_x, legs):
+    from fitting.diagnose import _settle, rescored
+    from fitting.fit import fit_least_squares
+
+    def fit(free, start, steps, residual):
+        return fit_least_squares(residual, start, tuple(free), bounds={"x": (None, None)}, throw=False, max_steps=steps)
+
+    corr = meshes.correction({"x": incumbent_x})
+    start_residual = meshes.coarse.with_offset(-corr)
+    scored = rescored(fit(["x"], {"x": incumbent_x}, 0, start_residual), meshes.residuals({"x": incumbent_x}))
+    incumbent = (scored, start_residual)
+    first = fit(["x"], {"x": incumbent_x}, 40, start_residual)
+    out = _settle(first, fit=fit, finer=meshes, uncorrected=meshes.coarse, free=["x"], steps=40, residual=start_residual,
+                  reference_rmse=1e-3, done=lambda r: np.isfinite(r.cost), incumbent=incumbent, legs=legs, linear=("x",))
+    return first, incumbent, out
+
+
+def test_settling_on_the_finer_mesh_never_scores_worse_than_its_start_and_approaches_its_optimum():
+    """Where the coarse mesh responds three times too weakly, the defect-corrected coarse
+    optimum overshoots (from x 0 to about 3, where the finer mesh's cost is four times the
+    start's), and retaking the correction there alone would diverge (to about -3). ``_settle``
+    line-searches back towards the best point the finer mesh has scored, so its cost never
+    rises, and after three retakes x is within 10% of the finer mesh's optimum x* (closed form);
+    with the start at x*, the start is kept (the same object)."""
+    meshes = _LinearMeshes()
+    first, incumbent, (res, residual) = _linear_settle(meshes, 0.0, legs=3)
+    assert meshes.cost(first.values["x"]) > 3.0 * incumbent[0].cost  # the unguarded fit overshoots
+    assert res.cost < 0.1 * incumbent[0].cost
+    assert res.cost == pytest.approx(meshes.cost(res.values["x"]), rel=1e-12)  # scored by the finer mesh
+    assert abs(res.values["x"] - meshes.x_star) < 0.1 * meshes.x_star
+    np.testing.assert_allclose(np.asarray(residual({"x": res.values["x"]})), meshes.residuals(res.values), atol=1e-12)
+    _, incumbent, (kept, _) = _linear_settle(meshes, meshes.x_star, legs=3)
+    assert kept is incumbent[0]
+
+
 def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
     """The default diagnosis path (mesh correction on, per candidate) on a tiny same-mesh
     problem with one candidate: it runs, reports a correction, keeps the base model for noisy
