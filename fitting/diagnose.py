@@ -29,6 +29,7 @@ import numpy as np
 from jaxcell import ParameterError
 
 from .data import ForceCurve
+from .checkpoint import FitStore, decode_fit, encode_fit, fingerprint
 from .fit import CompiledResiduals, FitResult, fit_least_squares, joint_residuals
 from .model import EXTENSIONS, INSTRUMENT, IndentationModel, extension_start
 from .residuals import summarise
@@ -317,7 +318,7 @@ def diagnose(
     curves, *, model: IndentationModel | None = None, values: dict | None = None, free=("G", "mu"), candidates=None,
     folds: int = 4, alpha: float = 0.01, bic_threshold: float = 10.0, max_effects: int = 3, noise=None, max_steps: int = 40,
     screen_steps: int = 5, full_fits: int = 3, mesh_correction: bool | str = True, progress=None, cv: str = "interleaved",
-    tie_bic: float = 2.0,
+    tie_bic: float = 2.0, checkpoint=None,
 ) -> Diagnosis:
     """Diagnose one or many force ``curves`` (fitted jointly, each scaled by its ``noise``).
 
@@ -343,7 +344,12 @@ def diagnose(
       area dilation is 1.4 times stronger at refinement 2 than at 3) is then fitted and
       scored with its own mesh error, not the base model's.
     - ``"base"``: one correction, at the base fit's values, for every later fit.
-    - ``False``: none (data simulated on the fit's mesh)."""
+    - ``False``: none (data simulated on the fit's mesh).
+
+    ``checkpoint``: a file (JSON) that keeps every finished fit, written atomically after
+    each, so that a diagnosis interrupted at any point resumes from it without refitting
+    (``fitting.checkpoint``); one written by another diagnosis (other data or settings) is
+    refused."""
     mode = _mesh_mode(mesh_correction)
     curves = [curves] if isinstance(curves, ForceCurve) else list(curves)
     if not curves:
@@ -414,14 +420,40 @@ def diagnose(
             say(f"  {name}: the start x {factor:g} failed ({res.message.splitlines()[0] if res.message else 'non-finite'})")
         return settle(res, free_now + params, screen_steps, residual, current.rmse)
 
-    free_now = list(free)
-    residual = uncorrected
-    current = fit(free_now, values, max_steps, residual)
-    if not current.converged:
-        raise ParameterError(f"diagnose: the base model's fit did not converge: {current.message}")
-    say(f"base model: RMSE {current.rmse:.4g}")
-    correction = None
-    if mode:
+    store = None
+    if checkpoint is not None:
+        settings = (values, tuple(free), tuple(names), folds, alpha, bic_threshold, max_effects, scales, max_steps,
+                    screen_steps, full_fits, mode, cv, tie_bic, _RETAKE, _LEGS, _LINE_SEARCH)
+        store = FitStore(checkpoint, fingerprint(model, settings, [(c.time_s, c.depth_um, c.force_pN) for c in curves]))
+
+    def kept(key, compute):
+        """``compute()`` -> (fit, its corrected residual, extra array or None), or the entry
+        ``key`` of the checkpoint; a failure (an exception) is kept too and raised again."""
+        entry = store.get(key) if store is not None else None
+        if entry is not None:
+            say(f"  {key}: from the checkpoint")
+            if "error" in entry:
+                raise RuntimeError(entry["error"])
+            extra = None if entry["extra"] is None else np.asarray(entry["extra"], dtype=float)
+            return decode_fit(entry["fit"]), uncorrected.with_offset(np.asarray(entry["offset"], dtype=float)), extra
+        try:
+            res, resid, extra = compute()
+        except Exception as exc:
+            if store is not None and key != "base":  # the base fit's errors end the diagnosis
+                store.put(key, {"error": str(exc).splitlines()[0] if str(exc) else type(exc).__name__})
+            raise
+        if store is not None:
+            offset = np.broadcast_to(np.asarray(resid.offset, dtype=float), (m,))
+            store.put(key, {"fit": encode_fit(res), "offset": offset.tolist(), "extra": None if extra is None else extra.tolist()})
+        return res, resid, extra
+
+    def base_fit():
+        current = fit(free_now, values, max_steps, uncorrected)
+        if not current.converged:
+            raise ParameterError(f"diagnose: the base model's fit did not converge: {current.message}")
+        say(f"base model: RMSE {current.rmse:.4g}")
+        if not mode:
+            return current, uncorrected, None
         correction = finer.correction(current.values)
         residual = uncorrected.with_offset(-correction)  # simulated + correction - measured
         uncorrected_rmse = current.rmse
@@ -430,6 +462,10 @@ def diagnose(
         if not current.converged:
             raise ParameterError(f"diagnose: the mesh-corrected base fit did not converge: {current.message}")
         say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}, {mode}): base model RMSE {current.rmse:.4g}")
+        return current, residual, correction
+
+    free_now = list(free)
+    current, residual, correction = kept("base", base_fit)
     before, added, rounds, ties = current, [], [], []
     while True:
         summary = summarise(current.residuals, depth, alpha=alpha)
@@ -442,7 +478,8 @@ def diagnose(
             if name in added or not params:
                 continue
             try:
-                res, corrected[name] = screen(name, params)
+                res, corrected[name], _ = kept(f"{'+'.join(added) or 'base'}/screen/{name}",
+                                               lambda: (*screen(name, params), None))
             except Exception as exc:  # a candidate the simulation cannot run is scored out
                 scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0], False))
                 continue
@@ -456,14 +493,17 @@ def diagnose(
             if not np.isfinite(c.bic):
                 continue
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
-            try:
+            def full_fit():
                 res = fit(free_now + params, c.fit.values, max_steps, corrected[c.name])
-                res, corrected[c.name] = settle(res, free_now + params, max_steps, corrected[c.name], current.rmse,
-                                                incumbent=(c.fit, corrected[c.name]), legs=_LEGS)
+                return (*settle(res, free_now + params, max_steps, corrected[c.name], current.rmse,
+                                incumbent=(c.fit, corrected[c.name]), legs=_LEGS), None)
+
+            try:
+                res, corrected[c.name], _ = kept(f"{'+'.join(added) or 'base'}/full/{c.name}", full_fit)
             except Exception as exc:  # scored out, as in the screen
                 scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
                 continue
-            if res is c.fit:  # the finer mesh scored no full fit better than the screen
+            if res.values == c.fit.values and res.iterations == c.fit.iterations:  # no full fit scored better than the screen
                 res = dataclasses.replace(res, message="every full fit scored worse on the finer mesh than the screen: its point is kept")
             if not np.isfinite(res.cost) or not (res.converged or mode == "candidate"):
                 scored[i] = Candidate(c.name, res, np.inf, np.inf, res.message, True)

@@ -365,7 +365,7 @@ def _cmd_diagnose(args) -> int:
     noise = [p.noise_pN if p is not None else 1.0 for _, p in loaded] if len(curves) > 1 else None
     progress = (lambda msg: print(msg, file=sys.stderr, flush=True)) if (args.verbose or sys.stderr.isatty()) else None
     d = diagnose(curves, model=model, values=values, free=free, noise=noise, candidates=args.candidates, progress=progress,
-                 mesh_correction=not args.no_mesh_correction)
+                 mesh_correction=not args.no_mesh_correction, checkpoint=args.checkpoint)
     out = {"data": [os.path.basename(p) for p in args.data], "model": args.model, **probe_info,
            **d.to_json(scale=float(max(np.max(np.abs(c.force_pN)) for c in curves)))}
     if args.report:
@@ -689,6 +689,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "every candidate but adhesion, which is tried only when named)")
     diag.add_argument("--no-mesh-correction", action="store_true",
                       help="do not correct the fit mesh's discretisation error by the mesh one level finer")
+    diag.add_argument("--checkpoint", metavar="FILE",
+                      help="keep every finished fit in FILE (JSON, written atomically) and resume from it when run again")
     diag.add_argument("--verbose", action="store_true", help="report each fit on stderr (default: only when stderr is a terminal)")
     diag.set_defaults(func=_cmd_diagnose)
     return parser

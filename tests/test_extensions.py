@@ -401,12 +401,12 @@ def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
 
 
 def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_path, capsys):
-    """``jaxcell diagnose FILE --json --report DIR`` on a CSV with a hidden baseline drift
+    """``jaxcell diagnose FILE --json --report DIR --checkpoint FILE`` on a CSV with a hidden baseline drift
     (150 pN/s: 59 pN, 7% of the peak, by the end of the 0.39 s cycle) simulated on the fit's
     own mesh (refinement 1) with 1% noise, told nothing but the candidates to try: one JSON
     object with before, after, added and candidates; the drift is added, not the probe drag,
     and the RMSE falls by more than half; the report folder holds the JSON, the residuals CSV
-    and the plot. A bad file exits 2 with one line."""
+    and the plot, and the checkpoint its base fit. A bad file exits 2 with one line."""
     import json
     import os
     import time
@@ -426,7 +426,8 @@ def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_pat
     report = tmp_path / "report"
     t0 = time.perf_counter()
     code = main(["diagnose", str(path), "--refinement", "1", "--max-depth-step", "0.1", "--start", "G=150,mu=40",
-                 "--candidates", "baseline_drift,probe_drag", "--no-mesh-correction", "--json", "--report", str(report)])
+                 "--candidates", "baseline_drift,probe_drag", "--no-mesh-correction", "--json", "--report", str(report),
+                 "--checkpoint", str(tmp_path / "ckpt.json")])
     out = json.loads(capsys.readouterr().out)
     with capsys.disabled():
         print(out["added"], out["before"]["rmse_pN"], out["after"]["rmse_pN"], [(c["name"], c["delta_bic"]) for c in out["candidates"]],
@@ -437,6 +438,7 @@ def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_pat
     assert out["after"]["rmse_pN"] < 0.5 * out["before"]["rmse_pN"]
     assert {c["name"] for c in out["candidates"]} == {"baseline_drift", "probe_drag"}
     assert sorted(os.listdir(report)) == ["diagnosis.json", "residuals.csv", "residuals.png"]
+    assert "base" in json.loads((tmp_path / "ckpt.json").read_text())["entries"]
     bad = tmp_path / "bad.csv"
     bad.write_text("time_s,force_pN\n0,1\n1,2\n2,3\n")
     assert main(["diagnose", str(bad), "--json"]) == 2

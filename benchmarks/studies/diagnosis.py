@@ -15,7 +15,7 @@ blocks, which refused a hidden force baseline, so the folds were changed). Mesh 
 the final RMSE is within 30% of the RMS of the noise actually drawn (``realized_noise``). Results go to
 ``benchmarks/studies/results/diagnosis.json`` (or ``DIAG_OUT``) after every case
 (atomically, reread first so that cases run side by side are all kept); finished cases are
-not recomputed.
+not recomputed, and a case stopped part-way resumes from its checkpoint (``DIAG_CHECKPOINTS``).
 """
 
 import os
@@ -43,6 +43,9 @@ CV = os.environ.get("DIAG_CV", "interleaved")
 #: the mesh correction's mode (``fitting.diagnose.diagnose``): records written before the
 #: per-candidate correction carry no ``mesh`` and used one correction at the base fit
 MESH = os.environ.get("DIAG_MESH", "candidate")
+#: each case's checkpoint (``diagnose(..., checkpoint=)``): a case stopped part-way resumes
+#: from its finished fits (the folder is not tracked by git)
+CHECKPOINTS = os.environ.get("DIAG_CHECKPOINTS", os.path.join(HERE, "results", "checkpoints"))
 
 #: hidden effect -> (model extension or None, its true values)
 CASES = {
@@ -95,8 +98,10 @@ def _is_correct(rec: dict) -> bool:
 def run(case: str) -> dict:
     curve, sigma = synthetic(case)
     t0 = time.time()
+    os.makedirs(CHECKPOINTS, exist_ok=True)
+    checkpoint = os.path.join(CHECKPOINTS, f"{case}_data{DATA_REF}_fit{FIT_REF}_{CV}_{MESH}.json")
     d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV, mesh_correction=MESH,
-                 progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
+                 checkpoint=checkpoint, progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
     out = d.to_json()
     rec = {
         "case": case, "truth": CASES[case][1], "noise_pN": sigma, "noise_rms_pN": realized_noise(sigma), "added": list(d.added),
