@@ -214,10 +214,11 @@ class FinerMesh:
         return np.concatenate([(np.asarray(sim(full)) - np.asarray(c.force_pN)) / s
                                for sim, c, s in zip(self._simulators, self.curves, self.scales)])
 
-    def correction(self, values: dict, finer: np.ndarray | None = None) -> np.ndarray:
-        """(finer - fit mesh) / scale at ``values`` (``finer``: the finer residuals there, if known)."""
+    def correction(self, values: dict, finer: np.ndarray | None = None, coarse: np.ndarray | None = None) -> np.ndarray:
+        """(finer - fit mesh) / scale at ``values``; ``finer`` and ``coarse``: the finer and the
+        fit mesh's (uncorrected) residuals there, where already known (each saves a simulation)."""
         finer = self.residuals(values) if finer is None else finer
-        return finer - np.asarray(self.residual(values))
+        return finer - (np.asarray(self.residual(values)) if coarse is None else np.asarray(coarse))
 
 
 def rescored(res: FitResult, residuals: np.ndarray) -> FitResult:
@@ -265,7 +266,7 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
         r = finer.residuals(res.values)
         trial = None
         if np.all(np.isfinite(r)):
-            corr = finer.correction(res.values, r)
+            corr = finer.correction(res.values, r, coarse=res.residuals + np.asarray(residual.offset))
             trial = (rescored(res, r), uncorrected.with_offset(-corr), corr)
         if best is not None and (trial is None or trial[0].cost >= best[0].cost):
             trial = None
@@ -275,7 +276,7 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
                     continue
                 r = finer.residuals(point.values)
                 if np.all(np.isfinite(r)) and float(r @ r) < best[0].cost:
-                    corr = finer.correction(point.values, r)
+                    corr = finer.correction(point.values, r, coarse=point.residuals + np.asarray(residual.offset))
                     note = f"the finer mesh scored the fit worse than its start: {t:g} of the way there kept"
                     point = dataclasses.replace(point, converged=res.converged, message=note)
                     trial = (rescored(point, r), uncorrected.with_offset(-corr), corr)
@@ -454,7 +455,7 @@ def diagnose(
         say(f"base model: RMSE {current.rmse:.4g}")
         if not mode:
             return current, uncorrected, None
-        correction = finer.correction(current.values)
+        correction = finer.correction(current.values, coarse=current.residuals)  # fitted uncorrected
         residual = uncorrected.with_offset(-correction)  # simulated + correction - measured
         uncorrected_rmse = current.rmse
         current = fit(free_now, current.values, max_steps, residual)

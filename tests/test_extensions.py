@@ -328,9 +328,9 @@ class _LinearMeshes:
     def residuals(self, values):
         return np.asarray(3.0 * values["x"] * self.a - self.d)
 
-    def correction(self, values, finer=None):
+    def correction(self, values, finer=None, coarse=None):
         finer = self.residuals(values) if finer is None else finer
-        return finer - np.asarray(self.coarse(values))
+        return finer - np.asarray(self.coarse(values) if coarse is None else coarse)
 
     def cost(self, x):
         r = self.residuals({"x": x})
