@@ -3,8 +3,9 @@ atomically after each, so that an interrupted run (Ctrl-C, kill -9, a session th
 resumes where it stopped without refitting. A diagnosis of one curve takes 30 minutes to
 hours (``fitting.diagnose.diagnose(..., checkpoint=PATH)``).
 
-The file names the run that wrote it by a fingerprint of its data and settings; another run
-refuses it rather than reuse fits made for different data. Floats are written by ``repr``,
+The file names the run that wrote it by a fingerprint of its data, its settings and the code
+(``code_version``); another run refuses it rather than reuse fits made for different data or
+by other code. Floats are written by ``repr``,
 so a resumed run continues from exactly the numbers it stopped at."""
 
 import dataclasses
@@ -21,6 +22,31 @@ from jaxcell._atomic import write_text_atomic
 from .fit import FitResult
 
 _FORMAT = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint could not be written: the run stops rather than go on unprotected."""
+
+
+def code_version() -> str:
+    """A digest of what a fit's numbers depend on besides its inputs: the sources of the
+    ``jaxcell`` and ``fitting`` packages, the JAX version, its backend and its float width.
+    Any change to them makes a checkpoint another run's."""
+    import fitting
+    import jaxcell
+
+    h = hashlib.sha256(f"{jax.__version__} {jax.default_backend()} {jax.config.jax_enable_x64}".encode())
+    for package in (jaxcell, fitting):
+        root = os.path.dirname(os.path.abspath(package.__file__))
+        for folder, dirs, files in sorted(os.walk(root)):
+            dirs.sort()
+            for name in sorted(files):
+                if name.endswith(".py"):
+                    path = os.path.join(folder, name)
+                    h.update(os.path.relpath(path, root).encode())
+                    with open(path, "rb") as f:
+                        h.update(f.read())
+    return h.hexdigest()
 
 
 def fingerprint(*parts) -> str:
@@ -60,7 +86,8 @@ def fingerprint(*parts) -> str:
 
 def _encode(x):
     if isinstance(x, np.ndarray):
-        return {"__array__": np.asarray(x, dtype=float).tolist()}
+        a = np.asarray(x, dtype=float)
+        return {"__array__": a.ravel().tolist(), "shape": list(a.shape)}
     if isinstance(x, tuple):
         return {"__tuple__": [_encode(v) for v in x]}
     if isinstance(x, dict):
@@ -75,7 +102,7 @@ def _encode(x):
 def _decode(x):
     if isinstance(x, dict):
         if "__array__" in x:
-            return np.asarray(x["__array__"], dtype=float)
+            return np.asarray(x["__array__"], dtype=float).reshape(x["shape"])
         if "__tuple__" in x:
             return tuple(_decode(v) for v in x["__tuple__"])
         return {k: _decode(v) for k, v in x.items()}
@@ -125,5 +152,8 @@ class FitStore:
     def put(self, key: str, entry) -> None:
         """Keep ``entry`` under ``key`` and rewrite the file atomically."""
         self.entries[key] = entry
-        text = json.dumps({"format": _FORMAT, "fingerprint": self.fingerprint, "entries": self.entries})
-        write_text_atomic(self.path, text)
+        try:
+            text = json.dumps({"format": _FORMAT, "fingerprint": self.fingerprint, "entries": self.entries})
+            write_text_atomic(self.path, text)
+        except (OSError, TypeError, ValueError, ParameterError) as exc:
+            raise CheckpointError(f"checkpoint = {self.path!r} cannot be written: {exc}") from exc

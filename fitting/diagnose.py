@@ -29,7 +29,7 @@ import numpy as np
 from jaxcell import ParameterError
 
 from .data import ForceCurve
-from .checkpoint import FitStore, decode_fit, encode_fit, fingerprint
+from .checkpoint import CheckpointError, FitStore, code_version, decode_fit, encode_fit, fingerprint
 from .fit import CompiledResiduals, FitResult, fit_least_squares, joint_residuals
 from .model import EXTENSIONS, INSTRUMENT, IndentationModel, extension_start
 from .residuals import summarise
@@ -240,6 +240,11 @@ def _between(a: dict, b: dict, t: float, free, linear=()) -> dict:
     return out
 
 
+def _better(a: FitResult, b: FitResult) -> bool:
+    """Whether fit ``a`` has a lower cost than ``b`` by more than rounding."""
+    return a.cost < b.cost * (1.0 - 1e-10)
+
+
 def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rmse, done, incumbent=None, legs=1, linear=(),
             say=None):
     """A fit ``res`` made on the corrected coarse model ``residual``, scored by the ``finer``
@@ -254,7 +259,7 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
     - a result that the finer mesh scores worse than the best point it has scored so far
       (``incumbent``: a fit already rescored, with its residual; then the previous legs) is
       replaced by the first point of a line search towards it (``_LINE_SEARCH``) that
-      scores better; when none does, the best point is kept and the loop stops.
+      scores better (``_better``); when none does, the best point is kept and the loop stops.
     So the finer mesh's cost never rises above the incumbent's. ``fit(free, start, steps,
     residual)`` makes a fit (``steps`` 0: the Jacobian at ``start`` only); ``done(fit)``
     says whether a fit finished; ``linear``: the free parameters fitted unbounded (the line
@@ -268,18 +273,20 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
         if np.all(np.isfinite(r)):
             corr = finer.correction(res.values, r, coarse=res.residuals + np.asarray(residual.offset))
             trial = (rescored(res, r), uncorrected.with_offset(-corr), corr)
-        if best is not None and (trial is None or trial[0].cost >= best[0].cost):
+        if best is not None and (trial is None or not _better(trial[0], best[0])):
             trial = None
             for t in _LINE_SEARCH:
                 point = fit(free, _between(best[0].values, res.values, t, free, linear), 0, residual)
-                if not np.all(np.isfinite(point.residuals)):
+                if not np.isfinite(point.cost):  # the simulation or its Jacobian fails there
                     continue
                 r = finer.residuals(point.values)
-                if np.all(np.isfinite(r)) and float(r @ r) < best[0].cost:
+                if not np.all(np.isfinite(r)):
+                    continue
+                note = f"the finer mesh scored the fit worse than its start: {t:g} of the way there kept"
+                scored = rescored(dataclasses.replace(point, converged=res.converged, message=note), r)
+                if _better(scored, best[0]):
                     corr = finer.correction(point.values, r, coarse=point.residuals + np.asarray(residual.offset))
-                    note = f"the finer mesh scored the fit worse than its start: {t:g} of the way there kept"
-                    point = dataclasses.replace(point, converged=res.converged, message=note)
-                    trial = (rescored(point, r), uncorrected.with_offset(-corr), corr)
+                    trial = (scored, uncorrected.with_offset(-corr), corr)
                     break
             if trial is None:
                 break
@@ -340,8 +347,10 @@ def diagnose(
       at its own values. Every fit (screens, full fits, the base fit) starts with the
       correction of the model it starts from; when the correction at its result differs from
       that by more than a tenth of the current RMSE somewhere (``_RETAKE``), it is repeated
-      once with the correction taken there. Every fit is scored by the finer mesh's residuals
-      at its values. An effect whose force depends on the mesh (a tension rising with the
+      with the correction taken there (once for a screen, up to ``_LEGS`` times for a full or
+      the base fit), and a fit the finer mesh scores worse than its start is line-searched
+      back towards it (``_settle``). Every fit is scored by the finer mesh's residuals at its
+      values. An effect whose force depends on the mesh (a tension rising with the
       area dilation is 1.4 times stronger at refinement 2 than at 3) is then fitted and
       scored with its own mesh error, not the base model's.
     - ``"base"``: one correction, at the base fit's values, for every later fit.
@@ -425,7 +434,7 @@ def diagnose(
     if checkpoint is not None:
         settings = (values, tuple(free), tuple(names), folds, alpha, bic_threshold, max_effects, scales, max_steps,
                     screen_steps, full_fits, mode, cv, tie_bic, _RETAKE, _LEGS, _LINE_SEARCH)
-        store = FitStore(checkpoint, fingerprint(model, settings, [(c.time_s, c.depth_um, c.force_pN) for c in curves]))
+        store = FitStore(checkpoint, fingerprint(code_version(), model, settings, [(c.time_s, c.depth_um, c.force_pN) for c in curves]))
 
     def kept(key, compute):
         """``compute()`` -> (fit, its corrected residual, extra array or None), or the entry
@@ -440,8 +449,9 @@ def diagnose(
         try:
             res, resid, extra = compute()
         except Exception as exc:
-            if store is not None and key != "base":  # the base fit's errors end the diagnosis
-                store.put(key, {"error": str(exc).splitlines()[0] if str(exc) else type(exc).__name__})
+            # the base fit's errors end the diagnosis; a lack of memory may pass: neither is kept
+            if store is not None and key != "base" and not _transient(exc):
+                store.put(key, {"error": _first_line(exc)})
             raise
         if store is not None:
             offset = np.broadcast_to(np.asarray(resid.offset, dtype=float), (m,))
@@ -455,11 +465,15 @@ def diagnose(
         say(f"base model: RMSE {current.rmse:.4g}")
         if not mode:
             return current, uncorrected, None
-        correction = finer.correction(current.values, coarse=current.residuals)  # fitted uncorrected
+        r = finer.residuals(current.values)
+        if not np.all(np.isfinite(r)):
+            raise ParameterError("diagnose: the finer mesh's simulation fails at the base fit's values")
+        correction = finer.correction(current.values, r, coarse=current.residuals)  # fitted uncorrected
         residual = uncorrected.with_offset(-correction)  # simulated + correction - measured
+        incumbent = (rescored(current, r), residual)
         uncorrected_rmse = current.rmse
         current = fit(free_now, current.values, max_steps, residual)
-        current, residual = settle(current, free_now, max_steps, residual, uncorrected_rmse, legs=_LEGS)
+        current, residual = settle(current, free_now, max_steps, residual, uncorrected_rmse, incumbent=incumbent, legs=_LEGS)
         if not current.converged:
             raise ParameterError(f"diagnose: the mesh-corrected base fit did not converge: {current.message}")
         say(f"mesh correction (largest {np.max(np.abs(correction)):.3g}, {mode}): base model RMSE {current.rmse:.4g}")
@@ -481,8 +495,10 @@ def diagnose(
             try:
                 res, corrected[name], _ = kept(f"{'+'.join(added) or 'base'}/screen/{name}",
                                                lambda: (*screen(name, params), None))
+            except CheckpointError:
+                raise
             except Exception as exc:  # a candidate the simulation cannot run is scored out
-                scored.append(Candidate(name, None, np.inf, np.inf, str(exc).splitlines()[0], False))
+                scored.append(Candidate(name, None, np.inf, np.inf, _first_line(exc), False))
                 continue
             finite = np.isfinite(res.cost)
             scored.append(Candidate(name, res, bic(res) if finite else np.inf, cv_rmse(res, folds, cv) if finite else np.inf,
@@ -496,17 +512,23 @@ def diagnose(
             params = [p for p in CANDIDATES[c.name][1] if p not in free_now]
             def full_fit():
                 res = fit(free_now + params, c.fit.values, max_steps, corrected[c.name])
+                if not (np.isfinite(res.cost) and res.converged):  # scored out below
+                    return res, corrected[c.name], None
                 return (*settle(res, free_now + params, max_steps, corrected[c.name], current.rmse,
                                 incumbent=(c.fit, corrected[c.name]), legs=_LEGS), None)
 
             try:
                 res, corrected[c.name], _ = kept(f"{'+'.join(added) or 'base'}/full/{c.name}", full_fit)
+            except CheckpointError:
+                raise
             except Exception as exc:  # scored out, as in the screen
-                scored[i] = Candidate(c.name, None, np.inf, np.inf, str(exc).splitlines()[0], True)
+                scored[i] = Candidate(c.name, None, np.inf, np.inf, _first_line(exc), True)
                 continue
-            if res.values == c.fit.values and res.iterations == c.fit.iterations:  # no full fit scored better than the screen
-                res = dataclasses.replace(res, message="every full fit scored worse on the finer mesh than the screen: its point is kept")
-            if not np.isfinite(res.cost) or not (res.converged or mode == "candidate"):
+            screen_kept = res.values == c.fit.values and res.iterations == c.fit.iterations
+            if screen_kept:  # the full fit converged, but the finer mesh scored it (and the line search) worse
+                res = dataclasses.replace(res, message="the finer mesh scored the converged full fit worse than the screen: "
+                                                       "the screen's point is kept")
+            if not np.isfinite(res.cost) or not (res.converged or screen_kept):
                 scored[i] = Candidate(c.name, res, np.inf, np.inf, res.message, True)
             else:
                 scored[i] = Candidate(c.name, res, bic(res), cv_rmse(res, folds, cv), "", True)
@@ -538,6 +560,17 @@ def diagnose(
         statement += (f"; the data pull on the probe (down to {tensile:.4g} pN, {-tensile / peak:.1%} of the peak force), which a "
                       "frictionless contact cannot do: adhesion is likely (the 'adhesion' candidate is tried only on request)")
     return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction, tensile, tuple(ties))
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's message, or its type's name when it has none."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _transient(exc: BaseException) -> bool:
+    """Whether an error may pass on a rerun (a lack of memory), so it is not kept in a checkpoint."""
+    return isinstance(exc, MemoryError) or "RESOURCE_EXHAUSTED" in str(exc)
 
 
 def _tensile_force(curves, noise: float) -> float:

@@ -16,10 +16,11 @@ def test_fit_results_survive_the_file_exactly():
 
     res = FitResult({"G": 185.00000000000003, "mu": 1.0 / 3.0}, {"G": 0.1, "mu": float("nan")}, {"G": (1.0, 2.0), "mu": (0.2, 0.4)},
                     np.array([[1.0, -0.5], [-0.5, 1.0]]), ("G", "mu"), 4.2, 4.5, 7, np.array([0.1, -np.inf, 1e-300]), False,
-                    "a message", float("inf"), None)
+                    "a message", float("inf"), np.zeros((0, 2)), starts=(({"G": 1.5}, np.float64(2.5), True),))
     back = decode_fit(json.loads(json.dumps(encode_fit(res))))
     assert back.values == res.values and back.free == res.free and back.ci95 == res.ci95
-    assert np.isnan(back.stderr["mu"]) and back.cost == float("inf") and back.jacobian is None
+    assert np.isnan(back.stderr["mu"]) and back.cost == float("inf") and back.jacobian.shape == (0, 2)
+    assert back.starts == (({"G": 1.5}, 2.5, True),)
     np.testing.assert_array_equal(back.residuals, res.residuals)
     np.testing.assert_array_equal(back.correlation, res.correlation)
     assert (back.iterations, back.converged, back.message) == (7, False, "a message")
@@ -97,8 +98,10 @@ def test_an_interrupted_diagnosis_resumes_without_refitting_and_ends_as_an_unint
     assert calls == [] and again.after.values == reference.after.values
 
 
-def test_a_checkpoint_of_another_diagnosis_is_refused(tmp_path):
-    from fitting.checkpoint import FitStore
+def test_a_checkpoint_of_another_diagnosis_is_refused_and_a_failed_write_stops_the_run(tmp_path):
+    from fitting.checkpoint import CheckpointError, FitStore, code_version
+
+    assert code_version() == code_version() and len(code_version()) == 64
 
     path = tmp_path / "c.json"
     FitStore(path, "a").put("base", {"x": 1})
@@ -107,6 +110,11 @@ def test_a_checkpoint_of_another_diagnosis_is_refused(tmp_path):
         FitStore(path, "b")
     with pytest.raises(ParameterError, match="folder .* does not exist"):
         FitStore(tmp_path / "missing" / "c.json", "a")
+    (tmp_path / "gone").mkdir()
+    store = FitStore(tmp_path / "gone" / "c.json", "a")
+    (tmp_path / "gone").rmdir()
+    with pytest.raises(CheckpointError, match="cannot be written"):  # not an Exception the diagnosis scores out as a candidate's
+        store.put("base", {"x": 1})
     path.write_text("{not json")
     with pytest.raises(ParameterError, match="cannot be read"):
         FitStore(path, "a")
