@@ -11,7 +11,8 @@ here). Exponential update, thesis flat punch, gamma 31; the probe goes to ``DEPT
 separating elastic from viscous effects); Gaussian noise of 1% of the peak.
 Cross-validation folds: ``DIAG_CV`` (interleaved; records without ``cv`` used contiguous
 blocks, which refused a hidden force baseline, so the folds were changed). Mesh correction:
-``DIAG_MESH`` (``candidate``; records without ``mesh`` used one correction at the base fit). A case is correct when the first added effect is the hidden one (none for ``none``) and
+``DIAG_MESH`` (``candidate``; records without ``mesh`` used one correction at the base fit).
+Depths: ``DIAG_DEPTHS`` (one curve of 1.5 um; e.g. ``1.0,1.5`` fits two curves together). A case is correct when the first added effect is the hidden one (none for ``none``) and
 the final RMSE is within 30% of the RMS of the noise actually drawn (``realized_noise``). Results go to
 ``benchmarks/studies/results/diagnosis.json`` (or ``DIAG_OUT``) after every case
 (atomically, reread first so that cases run side by side are all kept); finished cases are
@@ -35,6 +36,11 @@ from recovery import _load, _save  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.environ.get("DIAG_OUT", os.path.join(HERE, "results", "diagnosis.json"))
 DEPTH, SPEED, HOLD, POINTS, NOISE = 1.5, 5.1, 0.6, 36, 0.01
+#: the depths (um) of the curves of a case, fitted together (``DIAG_DEPTHS``, comma-separated;
+#: records without ``depths`` have one curve of ``DEPTH``). Effects that one cycle cannot tell
+#: from a spring (a tension rising with the area dilation, probe compliance) grow with the
+#: depth differently from one, so several depths can separate them.
+DEPTHS = tuple(float(x) for x in os.environ.get("DIAG_DEPTHS", str(DEPTH)).split(","))
 DATA_REF, FIT_REF = int(os.environ.get("DIAG_DATA_REF", 3)), int(os.environ.get("DIAG_FIT_REF", 2))
 TRUTH = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
 #: the cross-validation folds (``fitting.diagnose.cv_rmse``); records written before the
@@ -63,31 +69,37 @@ CASES = {
 }
 
 
-def _template():
-    ramp = DEPTH / SPEED
+def _template(depth_um: float = DEPTH):
+    ramp = depth_um / SPEED
     t = np.linspace(0.0, 2.0 * ramp + HOLD, POINTS)
-    depth = np.clip(np.minimum(SPEED * t, DEPTH - SPEED * (t - ramp - HOLD)), 0.0, DEPTH)
+    depth = np.clip(np.minimum(SPEED * t, depth_um - SPEED * (t - ramp - HOLD)), 0.0, depth_um)
     return ForceCurve(t, depth, np.zeros_like(t), {"probe": "flat", "speed_um_per_s": SPEED, "hold_s": HOLD})
 
 
-def synthetic(case: str, seed: int = 0) -> tuple[ForceCurve, float]:
-    """The noisy curve of ``case`` and its noise level (pN). With a probe compliance the
-    model finds the force it carries itself (the cell sees the depth minus c x that force)."""
+def synthetic(case: str, seed: int = 0, depths=(DEPTH,)) -> tuple[list, float]:
+    """The noisy curves of ``case``, one per depth (curve i with noise seed ``seed + i``), and
+    their noise level (pN): 1% of the deepest curve's peak, the same for all (one instrument).
+    With a probe compliance the model finds the force it carries itself (the cell sees the
+    depth minus c x that force)."""
     ext, truth = CASES[case]
     model = IndentationModel(refinement=DATA_REF, max_depth_step=0.01, extensions=(ext,) if ext else ())
-    template = _template()
     values = {**model.defaults(), **TRUTH, **truth}
-    curve = ForceCurve(template.time_s, template.depth_um, np.zeros_like(template.time_s))
-    force = np.asarray(model.simulator(curve, values)(values))
-    sigma = NOISE * float(np.max(force))
-    noisy = force + sigma * np.random.default_rng(seed).standard_normal(force.size)
-    return ForceCurve(template.time_s, template.depth_um, noisy), sigma
+    forces = []
+    for d in depths:
+        template = _template(d)
+        curve = ForceCurve(template.time_s, template.depth_um, np.zeros_like(template.time_s))
+        forces.append((template, np.asarray(model.simulator(curve, values)(values))))
+    sigma = NOISE * max(float(np.max(f)) for _, f in forces)
+    curves = [ForceCurve(t.time_s, t.depth_um, f + sigma * np.random.default_rng(seed + i).standard_normal(f.size))
+              for i, (t, f) in enumerate(forces)]
+    return curves, sigma
 
 
-def realized_noise(sigma: float, seed: int = 0) -> float:
+def realized_noise(sigma: float, seed: int = 0, curves: int = 1) -> float:
     """RMS (pN) of the noise actually drawn: with 36 points it differs from sigma (seed 0: 0.775
     sigma), and a fit that reaches the noise reaches this, not sigma."""
-    return sigma * float(np.sqrt(np.mean(np.random.default_rng(seed).standard_normal(POINTS) ** 2)))
+    draws = np.concatenate([np.random.default_rng(seed + i).standard_normal(POINTS) for i in range(curves)])
+    return sigma * float(np.sqrt(np.mean(draws ** 2)))
 
 
 def _is_correct(rec: dict) -> bool:
@@ -95,16 +107,22 @@ def _is_correct(rec: dict) -> bool:
     return list(rec["added"][:1]) == expected and abs(rec["after_rmse_pN"] / rec["noise_rms_pN"] - 1.0) < 0.3
 
 
+def _depths(rec: dict) -> list:
+    return [float(x) for x in rec.get("depths", [DEPTH])]
+
+
 def run(case: str) -> dict:
-    curve, sigma = synthetic(case)
+    curves, sigma = synthetic(case, depths=DEPTHS)
     t0 = time.time()
     os.makedirs(CHECKPOINTS, exist_ok=True)
-    checkpoint = os.path.join(CHECKPOINTS, f"{case}_data{DATA_REF}_fit{FIT_REF}_{CV}_{MESH}.json")
-    d = diagnose(curve, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV, mesh_correction=MESH,
+    tag = "" if DEPTHS == (DEPTH,) else "_depths" + "-".join(f"{d:g}" for d in DEPTHS)
+    checkpoint = os.path.join(CHECKPOINTS, f"{case}_data{DATA_REF}_fit{FIT_REF}_{CV}_{MESH}{tag}.json")
+    d = diagnose(curves, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV, mesh_correction=MESH,
                  checkpoint=checkpoint, progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
     out = d.to_json()
     rec = {
-        "case": case, "truth": CASES[case][1], "noise_pN": sigma, "noise_rms_pN": realized_noise(sigma), "added": list(d.added),
+        "case": case, "truth": CASES[case][1], "noise_pN": sigma, "noise_rms_pN": realized_noise(sigma, curves=len(DEPTHS)),
+        "depths": list(DEPTHS), "added": list(d.added),
         "statement": d.statement,
         "before_rmse_pN": d.before.rmse, "after_rmse_pN": d.after.rmse, "after_params": d.after.values,
         "after_ci95": {k: list(v) for k, v in d.after.ci95.items()}, "candidates": out["candidates"],
@@ -122,7 +140,7 @@ def main(argv):
     for r in records:  # records written before the realized noise level was kept
         r.setdefault("noise_rms_pN", realized_noise(r["noise_pN"]))
         r["correct"] = _is_correct(r)
-    done = {r["case"] for r in records if (r.get("cv", "blocks"), r.get("mesh", "base")) == (CV, MESH)}
+    done = {r["case"] for r in records if (r.get("cv", "blocks"), r.get("mesh", "base"), _depths(r)) == (CV, MESH, list(DEPTHS))}
     for case in cases:
         if case not in CASES:
             raise SystemExit(f"unknown case {case!r}; expected some of {sorted(CASES)}")
@@ -131,7 +149,8 @@ def main(argv):
         print(f"{case}:", flush=True)
         rec = run(case)
         # reread before writing, so that runs of other cases side by side are kept
-        others = [r for r in _load(OUT) if (r["case"], r.get("cv", "blocks"), r.get("mesh", "base")) != (case, CV, MESH)]
+        others = [r for r in _load(OUT)
+                  if (r["case"], r.get("cv", "blocks"), r.get("mesh", "base"), _depths(r)) != (case, CV, MESH, list(DEPTHS))]
         _save(OUT, others + [rec])
         print(f"{case}: added {rec['added']}, RMSE {rec['before_rmse_pN']:.3g} -> {rec['after_rmse_pN']:.3g} pN "
               f"(noise {rec['noise_pN']:.3g}), {'correct' if rec['correct'] else 'WRONG'}, {rec['wall_s']:.0f} s", flush=True)
