@@ -107,8 +107,13 @@ def _is_correct(rec: dict) -> bool:
     return list(rec["added"][:1]) == expected and abs(rec["after_rmse_pN"] / rec["noise_rms_pN"] - 1.0) < 0.3
 
 
-def _depths(rec: dict) -> list:
-    return [float(x) for x in rec.get("depths", [DEPTH])]
+def _setting(rec: dict) -> tuple:
+    """The settings a record ran with (records written before a setting existed used its
+    first value): cross-validation folds, mesh correction, depths."""
+    return rec.get("cv", "blocks"), rec.get("mesh", "base"), [float(x) for x in rec.get("depths", [DEPTH])]
+
+
+SETTING = (CV, MESH, list(DEPTHS))
 
 
 def run(case: str) -> dict:
@@ -140,7 +145,7 @@ def main(argv):
     for r in records:  # records written before the realized noise level was kept
         r.setdefault("noise_rms_pN", realized_noise(r["noise_pN"]))
         r["correct"] = _is_correct(r)
-    done = {r["case"] for r in records if (r.get("cv", "blocks"), r.get("mesh", "base"), _depths(r)) == (CV, MESH, list(DEPTHS))}
+    done = {r["case"] for r in records if _setting(r) == SETTING}
     for case in cases:
         if case not in CASES:
             raise SystemExit(f"unknown case {case!r}; expected some of {sorted(CASES)}")
@@ -149,8 +154,7 @@ def main(argv):
         print(f"{case}:", flush=True)
         rec = run(case)
         # reread before writing, so that runs of other cases side by side are kept
-        others = [r for r in _load(OUT)
-                  if (r["case"], r.get("cv", "blocks"), r.get("mesh", "base"), _depths(r)) != (case, CV, MESH, list(DEPTHS))]
+        others = [r for r in _load(OUT) if (r["case"], _setting(r)) != (case, SETTING)]
         _save(OUT, others + [rec])
         print(f"{case}: added {rec['added']}, RMSE {rec['before_rmse_pN']:.3g} -> {rec['after_rmse_pN']:.3g} pN "
               f"(noise {rec['noise_pN']:.3g}), {'correct' if rec['correct'] else 'WRONG'}, {rec['wall_s']:.0f} s", flush=True)
