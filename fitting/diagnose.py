@@ -264,17 +264,20 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
     residual)`` makes a fit (``steps`` 0: the Jacobian at ``start`` only); ``done(fit)``
     says whether a fit finished; ``linear``: the free parameters fitted unbounded (the line
     search is linear in them, geometric in the others); ``say(message)`` hears each leg's score."""
+    def scored_trial(point, r):
+        """(``point`` rescored by the finer mesh's residuals ``r``, the correction there, its offset)."""
+        corr = finer.correction(point.values, r, coarse=point.residuals + np.asarray(residual.offset))
+        return rescored(point, r), uncorrected.with_offset(-corr), corr
+
     best = incumbent
     for leg in range(legs + 1):
         if not done(res):
             break
         r = finer.residuals(res.values)
-        trial = None
-        if np.all(np.isfinite(r)):
-            corr = finer.correction(res.values, r, coarse=res.residuals + np.asarray(residual.offset))
-            trial = (rescored(res, r), uncorrected.with_offset(-corr), corr)
+        trial = scored_trial(res, r) if np.all(np.isfinite(r)) else None
+        searched = False
         if best is not None and (trial is None or not _better(trial[0], best[0])):
-            trial = None
+            trial, searched = None, True
             for t in _LINE_SEARCH:
                 point = fit(free, _between(best[0].values, res.values, t, free, linear), 0, residual)
                 if not np.isfinite(point.cost):  # the simulation or its Jacobian fails there
@@ -283,10 +286,9 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
                 if not np.all(np.isfinite(r)):
                     continue
                 note = f"the finer mesh scored the fit worse than its start: {t:g} of the way there kept"
-                scored = rescored(dataclasses.replace(point, converged=res.converged, message=note), r)
-                if _better(scored, best[0]):
-                    corr = finer.correction(point.values, r, coarse=point.residuals + np.asarray(residual.offset))
-                    trial = (scored, uncorrected.with_offset(-corr), corr)
+                candidate = scored_trial(dataclasses.replace(point, converged=res.converged, message=note), r)
+                if _better(candidate[0], best[0]):
+                    trial = candidate
                     break
             if trial is None:
                 break
@@ -295,7 +297,7 @@ def _settle(res, *, fit, finer, uncorrected, free, steps, residual, reference_rm
         best = trial[:2]
         moved = np.max(np.abs(trial[2] + np.asarray(residual.offset))) > _RETAKE * reference_rmse
         if say is not None:
-            say(f"    leg {leg}: finer-mesh RMSE {best[0].rmse:.4g}{' (line search)' if best[0].message.startswith('the finer') else ''}"
+            say(f"    leg {leg}: finer-mesh RMSE {best[0].rmse:.4g}{' (line search)' if searched else ''}"
                 f"{', correction moved: retaken' if moved and leg < legs else ''}")
         if not moved or leg == legs:
             break
@@ -348,8 +350,10 @@ def diagnose(
       correction of the model it starts from; when the correction at its result differs from
       that by more than a tenth of the current RMSE somewhere (``_RETAKE``), it is repeated
       with the correction taken there (once for a screen, up to ``_LEGS`` times for a full or
-      the base fit), and a fit the finer mesh scores worse than its start is line-searched
-      back towards it (``_settle``). Every fit is scored by the finer mesh's residuals at its
+      the base fit), and a fit the finer mesh scores worse than its incumbent (a screen's: the
+      current fit with the candidate as nearly absent as its bounds allow; a full fit's: its
+      screen; the base fit's: the uncorrected base fit) is line-searched back towards it
+      (``_settle``). Every fit is scored by the finer mesh's residuals at its
       values. An effect whose force depends on the mesh (a tension rising with the
       area dilation is 1.4 times stronger at refinement 2 than at 3) is then fitted and
       scored with its own mesh error, not the base model's.
@@ -428,7 +432,23 @@ def diagnose(
             if np.isfinite(res.cost):
                 break
             say(f"  {name}: the start x {factor:g} failed ({res.message.splitlines()[0] if res.message else 'non-finite'})")
-        return settle(res, free_now + params, screen_steps, residual, current.rmse)
+        incumbent = current_as(free_now + params) if mode == "candidate" else None
+        return settle(res, free_now + params, screen_steps, residual, current.rmse, incumbent=incumbent)
+
+    def current_as(free_names):
+        """The current fit as a fit of ``free_names`` (a candidate's parameters at their absent
+        values, moved inside their bounds), scored by the finer mesh, with the current
+        ``residual``: a screen's incumbent, so that a screen the finer mesh scores worse than
+        the current model is line-searched back towards it and ends no worse than the current
+        cost (its BIC at most k log n above). None where it cannot be simulated."""
+        point = fit(free_names, current.values, 0, residual)
+        if not np.isfinite(point.cost):
+            return None
+        unmoved = all(np.isclose(point.values[k], current.values[k], rtol=1e-12, atol=0.0) for k in free_names)
+        r = np.asarray(current.residuals) if unmoved else finer.residuals(point.values)  # current: rescored already
+        if not np.all(np.isfinite(r)):
+            return None
+        return rescored(dataclasses.replace(point, message="the current fit, the candidate absent"), r), residual
 
     store = None
     if checkpoint is not None:

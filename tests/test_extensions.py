@@ -400,6 +400,44 @@ def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
         assert fitted.rmse == pytest.approx(float(np.sqrt(np.mean(fine ** 2))), rel=1e-9)
 
 
+def test_a_screen_never_scores_worse_than_the_current_fit():
+    """A screen starts at the extension's start value (here G_inf 0.1 G), which for data with no
+    spring fits worse than the current model. With no steps taken (``screen_steps=0``) the
+    screen would end there (its cost is checked to be over twice the current one). Its
+    incumbent is the current fit with the candidate as nearly absent as its bounds allow (G_inf
+    1e-6 of the way into (1e-3 G, 1e3 G), so about 2e-3 G), and the finer mesh's score is
+    line-searched back towards it: the screen ends no worse than that point (cost within 1e-9,
+    finer mesh in this test), whose BIC is at most k log n (k = 1) plus its own small cost
+    change above the current model's."""
+    from fitting import ForceCurve
+    from fitting.diagnose import CANDIDATES, _absent, bic, diagnose, superset_model
+    from fitting.model import IndentationModel, extension_start
+
+    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    model = IndentationModel(refinement=1, max_depth_step=0.1)
+    v = {**model.defaults(), "G": 185.0, "mu": 31.0}
+    force = np.asarray(model.simulator(ForceCurve(t, depth, np.zeros_like(t)), v)(v))
+    curve = ForceCurve(t, depth, force + 0.01 * force.max() * np.random.default_rng(1).standard_normal(t.size))
+    d = diagnose(curve, model=model, values={"G": 150.0, "mu": 40.0}, candidates=["long_term_modulus"], screen_steps=0, full_fits=0)
+    (screen,) = d.rounds[0][1]
+    assert not screen.fully_fitted and np.isfinite(screen.bic)
+    superset = superset_model(model, ["long_term_modulus"])
+    finer = superset.refined(curve).simulator(curve, {**_absent(superset.defaults()), "G": 150.0, "mu": 40.0})
+
+    def cost(values):
+        r = np.asarray(finer(values)) - curve.force_pN
+        return float(r @ r)
+
+    G = d.before.values["G"]
+    incumbent = cost({**d.before.values, "G_inf": 1e-3 * G + 1e-6 * (1e3 - 1e-3) * G})
+    at_start = cost({**d.before.values, **extension_start(CANDIDATES["long_term_modulus"][0], d.before.values)})
+    print(f"current {d.before.cost:.6g}, incumbent {incumbent:.6g}, screen {screen.fit.cost:.6g}, start {at_start:.6g}")
+    assert at_start > 2.0 * d.before.cost
+    assert screen.fit.cost <= incumbent * (1.0 + 1e-9)
+    assert screen.bic - bic(d.before) <= np.log(t.size) + t.size * np.log(incumbent / d.before.cost) + 1e-9
+
+
 def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_path, capsys):
     """``jaxcell diagnose FILE --json --report DIR --checkpoint FILE`` on a CSV with a hidden baseline drift
     (150 pN/s: 59 pN, 7% of the peak, by the end of the 0.39 s cycle) simulated on the fit's
