@@ -27,6 +27,7 @@ import jax
 import numpy as np
 
 from jaxcell import ParameterError
+from jaxcell.solvers.linear import xla_runtime_failure
 
 from .data import ForceCurve
 from .checkpoint import CheckpointError, FitStore, code_version, decode_fit, encode_fit, fingerprint
@@ -211,8 +212,13 @@ class FinerMesh:
     def residuals(self, values: dict) -> np.ndarray:
         """(finer-mesh force - measured) / scale at ``values``, concatenated over the curves."""
         full = self.residual.full(values)
-        return np.concatenate([(np.asarray(sim(full)) - np.asarray(c.force_pN)) / s
-                               for sim, c, s in zip(self._simulators, self.curves, self.scales)])
+        try:
+            return np.concatenate([(np.asarray(sim(full)) - np.asarray(c.force_pN)) / s
+                                   for sim, c, s in zip(self._simulators, self.curves, self.scales)])
+        except (jax.errors.JaxRuntimeError, ValueError) as exc:  # e.g. a singular matrix in the factorisation
+            if not xla_runtime_failure(exc):
+                raise
+            return np.full(sum(len(c) for c in self.curves), np.nan)
 
     def correction(self, values: dict, finer: np.ndarray | None = None, coarse: np.ndarray | None = None) -> np.ndarray:
         """(finer - fit mesh) / scale at ``values``; ``finer`` and ``coarse``: the finer and the

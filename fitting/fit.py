@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcell import ParameterError
+from jaxcell.solvers.linear import xla_failure_reason, xla_runtime_failure
 
 
 def _dof(m: int, k: int) -> int:
@@ -261,7 +262,7 @@ def fit_least_squares(
                                                                              progress=progress)
     elif method == "optimistix":
         theta, iterations, converged, message = _optimistix_lm(f, fj, theta0, rtol=rtol, atol=atol, max_steps=max_steps)
-        r, J = (np.asarray(a) for a in fj(theta))
+        r, J, _ = _evaluate(fj, theta)
     else:
         raise ParameterError(f"method = {method!r}; expected 'lm' or 'optimistix'")
     if not converged and throw:
@@ -301,6 +302,22 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
     )
 
 
+def _evaluate(fj, theta):
+    """``fj(theta)`` as numpy arrays, and "" or why the simulation could not run there. The
+    sparse factorisations (klujax, SuperLU) raise on a singular matrix instead of returning
+    a result code; such a point is returned as non-finite residuals and Jacobian (their
+    shapes from ``jax.eval_shape``), so that the fit treats it as a failed trial."""
+    try:
+        r, J = (np.asarray(a) for a in fj(theta))
+        return r, J, ""
+    except (jax.errors.JaxRuntimeError, ValueError) as exc:
+        if not xla_runtime_failure(exc):
+            raise
+        r_shape, J_shape = jax.eval_shape(fj, theta)
+        why = xla_failure_reason(exc)
+        return np.full(r_shape.shape, np.nan), np.full(J_shape.shape, np.nan), why
+
+
 def _levenberg_marquardt(fj, theta, *, rtol, atol, max_steps, ftol=1e-10, progress=None):
     """Host-side Levenberg-Marquardt on a jitted ``theta -> (residuals, Jacobian)`` (forward
     mode, one simulation per trial point: its tangents cost far less than a second run, so
@@ -308,9 +325,9 @@ def _levenberg_marquardt(fj, theta, *, rtol, atol, max_steps, ftol=1e-10, progre
     Converged when the step is below atol + rtol |theta|, or when an accepted step lowers the
     cost by less than ``ftol`` of itself (a parameter drifting towards a bound of its
     transform, e.g. a modulus the data do not need going to zero)."""
-    r, J = (np.asarray(a) for a in fj(theta))
+    r, J, why = _evaluate(fj, theta)
     if not np.all(np.isfinite(r)):
-        return theta, r, np.full((r.size, theta.size), np.nan), 0, False, "the simulation fails at the initial values"
+        return theta, r, np.full((r.size, theta.size), np.nan), 0, False, "the simulation fails at the initial values" + (f": {why}" if why else "")
     if not np.all(np.isfinite(J)):
         return theta, r, J, 0, False, "the Jacobian is not finite at the initial values"
     cost, lam = float(r @ r), 1e-3
@@ -318,7 +335,7 @@ def _levenberg_marquardt(fj, theta, *, rtol, atol, max_steps, ftol=1e-10, progre
         A, g = J.T @ J, J.T @ r
         step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-300), -g)
         trial = theta + step
-        r_new, J_new = (np.asarray(a) for a in fj(trial))
+        r_new, J_new, _ = _evaluate(fj, trial)  # a trial the simulation cannot run is rejected
         cost_new = float(r_new @ r_new)
         if progress is not None:
             progress(it, cost=f"{min(cost, cost_new):.4g}")

@@ -719,6 +719,13 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("jaxcell: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # e.g. a singular matrix raised by a sparse factorisation inside XLA
+        from .solvers.linear import xla_failure_reason, xla_runtime_failure
+
+        if not xla_runtime_failure(exc):
+            raise
+        print(f"jaxcell: error: the simulation failed: {xla_failure_reason(exc)}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -115,6 +115,54 @@ def test_levenberg_marquardt_against_linear_least_squares_with_a_tied_parameter(
         fit_least_squares(lambda v: v["a"], {"a": 1.0}, ("a",), tied={"a": lambda v: v["a"]})
 
 
+def _raising_above(limit):
+    """x -> 0, computed on the host, raising (as klujax and SuperLU do on a singular matrix)
+    when x > ``limit``."""
+    import jax
+
+    def host(v):
+        if float(v) > limit:
+            raise RuntimeError("factorisation failed (singular matrix?)")
+        return np.zeros((), dtype=np.float64)
+
+    return lambda x: jax.pure_callback(host, jax.ShapeDtypeStruct((), jnp.float64), jax.lax.stop_gradient(x))
+
+
+def test_a_trial_point_where_the_simulation_raises_is_rejected_not_fatal():
+    """A simulation that raises inside XLA at a trial point (a sparse factorisation meeting a
+    singular matrix raises, it returns no result code) is a rejected trial: from x = 0.2 the
+    first Gauss-Newton step in log space lands at x = 10.9, where the residual raises; the fit
+    still converges to the least-squares x = 1 (to 1e-10). A start where it raises gives a
+    failed fit with that reason, not an exception."""
+    guard = _raising_above(1.5)
+    residuals = lambda v: jnp.stack([v["x"] - 1.0 + guard(v["x"]), 0.5 * (v["x"] - 1.0)])  # noqa: E731
+    res = fit_least_squares(residuals, {"x": 0.2}, ("x",), throw=False)
+    assert res.converged and res.values["x"] == pytest.approx(1.0, abs=1e-10)
+    bad = fit_least_squares(residuals, {"x": 2.0}, ("x",), throw=False)
+    assert not bad.converged and "fails at the initial values" in bad.message and "singular" in bad.message
+    with pytest.raises(ParameterError, match="fails at the initial values"):
+        fit_least_squares(residuals, {"x": 2.0}, ("x",))
+
+
+def test_cli_reports_a_simulation_that_raises_inside_xla_in_one_line(monkeypatch, capsys):
+    """A failure raised while XLA runs (here a host callback, as a singular factorisation) ends
+    the command with exit code 1 and one line on stderr, no traceback."""
+    from jaxcell import cli
+
+    def failing(args):
+        return int(np.asarray(jax_jit_raising()(2.0)))
+
+    def jax_jit_raising():
+        import jax
+
+        return jax.jit(_raising_above(1.5))
+
+    monkeypatch.setattr(cli, "_cmd_fit", failing)
+    assert cli.main(["fit", "any.csv"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jaxcell: error: the simulation failed:") and "Traceback" not in err[0]
+
+
 def test_value_and_jacobian_come_from_one_evaluation():
     """value_and_jacfwd and CompiledResiduals.value_and_directional return the value and the
     closed-form derivatives (to 1e-12) and trace the residual function once: one simulation

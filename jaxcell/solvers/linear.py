@@ -7,6 +7,23 @@ import jax
 import numpy as np
 
 
+def xla_runtime_failure(exc: BaseException) -> bool:
+    """Whether ``exc`` is a failure raised while XLA ran a compiled program (a host callback or
+    a foreign function such as a sparse factorisation that raised), not an error in tracing
+    it: an ``XlaRuntimeError``, or the ``ValueError`` with an XLA status that a callback
+    failing during dispatch becomes."""
+    if isinstance(exc, jax.errors.JaxRuntimeError):
+        return True
+    return isinstance(exc, ValueError) and str(exc).startswith(("INTERNAL:", "INVALID_ARGUMENT:"))
+
+
+def xla_failure_reason(exc: BaseException) -> str:
+    """One line saying why XLA's run failed: the last line of its message (a host callback's
+    message ends with the exception it raised, after the traceback)."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return lines[-1] if lines else type(exc).__name__
+
+
 class AbstractLinearSolver(eqx.Module):
     """Solves A x = b for A given by the values of a ``SparsityPattern``."""
 
