@@ -60,3 +60,41 @@ def test_the_cells_tension_relaxes_a_deformed_newtonian_cell_at_the_small_deform
     print("rate / theory", ratios)
     assert abs(ratios[1] - 1.0) < 0.05
     assert abs(ratios[1] - 1.0) < abs(ratios[0] - 1.0)
+
+
+def test_a_step_whose_linear_solve_raises_is_cut_back(monkeypatch):
+    """The sparse factorisations raise on a singular matrix (inside XLA) instead of returning a
+    result code. A coupled step that raises is cut back like one whose Newton solve fails: here
+    the first try of the first step raises (a host callback standing in for the factorisation),
+    so the march goes on from half the step, and its times are the halved step's multiples;
+    when every try raises, the error names the step, the time and the reason."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxcell.flow import fsi
+    from jaxcell.solvers import SolverError
+
+    def host(_):
+        raise RuntimeError("factorisation failed (singular matrix?)")
+
+    raising = jax.jit(lambda x: jax.pure_callback(host, jax.ShapeDtypeStruct((), jnp.float64), x))
+    real, calls = fsi._coupled_step, []
+
+    def first_raises(system, x0):
+        calls.append(float(system.dt))
+        if len(calls) == 1:
+            raising(jnp.asarray(0.0)).block_until_ready()
+        return real(system, x0)
+
+    monkeypatch.setattr(fsi, "_coupled_step", first_raises)
+    mesh = tube(R0, 0.5 * L, 0.5 * L, body_radius=A, refinement=1, include_body=True)
+    inside = elements_inside(mesh, 0.0, A)
+    dt = 0.2 * MU * A / GAMMA
+    h = simulate_cell_in_flow(mesh, inside, maxwell(1e3, 1e3), tension=GAMMA, dt=dt, n_steps=2,
+                              end_pressures={"inlet": DP, "outlet": 0.0}, viscosity=MU)
+    assert calls[:2] == [pytest.approx(dt), pytest.approx(0.5 * dt)]
+    np.testing.assert_allclose(h.times, [0.5 * dt, dt], rtol=1e-12)
+    monkeypatch.setattr(fsi, "_coupled_step", lambda system, x0: raising(jnp.asarray(0.0)).block_until_ready())
+    with pytest.raises(SolverError, match=r"coupled step 0 at t = 0 s .*the linear solve failed \(RuntimeError: factorisation failed"):
+        simulate_cell_in_flow(mesh, inside, maxwell(1e3, 1e3), tension=GAMMA, dt=dt, n_steps=2,
+                              end_pressures={"inlet": DP, "outlet": 0.0}, viscosity=MU, max_cutbacks=1)

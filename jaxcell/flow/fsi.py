@@ -24,6 +24,7 @@ import numpy as np
 
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
+from ..solvers.linear import xla_failure_reason, xla_runtime_failure
 from ..solvers.newton import RESULTS, Newton, SolverError, root_solve
 from .drop import HarmonicExtension, checked_march, region_integral
 from .stokes import PLASMA_VISCOSITY, StokesProblem, edge_normal_flux, element_power
@@ -193,10 +194,15 @@ def simulate_cell_in_flow(
                 jnp.asarray(float(tension)), jnp.asarray(surface, jnp.int32), plasma.end_edges, plasma.end_pressure,
                 jnp.asarray(step_size), plasma.dirichlet_dofs, pattern, jnp.asarray(scale), **contact,
             )
-            x_new, code, iters, norm, history_new = _coupled_step(system, x)
-            reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
             jump = 0.0
-            v = np.asarray(x_new[: 2 * mesh.n_nodes]).reshape(-1, 2)  # one copy off the device per try
+            try:
+                x_new, code, iters, norm, history_new = _coupled_step(system, x)
+                reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
+                v = np.asarray(x_new[: 2 * mesh.n_nodes]).reshape(-1, 2)  # one copy off the device per try
+            except Exception as exc:  # a singular factorisation raises rather than returning a code: cut back
+                if not xla_runtime_failure(exc):
+                    raise
+                reason, iters, norm = f"the linear solve failed ({xla_failure_reason(exc)})", 0, float("nan")
             if reason is None and target_displacement is not None:
                 # An implicit step sees the obstacle only at its end: a step far beyond the target
                 # can carry the cell past a throat it could not squeeze through. Retry it shorter.
