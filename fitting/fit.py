@@ -296,10 +296,30 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
         corr = cov_theta / np.outer(sd_theta, sd_theta)
     if np.linalg.matrix_rank(JTJ) < k:
         message = (message + "; " if message else "") + "the Jacobian is rank-deficient: some parameters are not identifiable"
+    drifted = _drifted(coords, theta, values)
+    if drifted:
+        message = (message + "; " if message else "") + ("the data do not bound " + ", ".join(drifted)
+                                                         + ", which ran off towards the end of its range")
     return FitResult(
         values, stderr, ci95, corr, coords.free, float(np.sqrt(np.mean(r * r))), float(np.sqrt(sigma2)), iterations, r,
         converged, message, cost, J,
     )
+
+
+#: a log-space coordinate beyond this (a value e^40 = 2e17 times larger or smaller than 1) has run off
+_DRIFT = 40.0
+
+
+def _drifted(coords, theta, values) -> list:
+    """The free parameters (with their values) whose fitted coordinate ran off: log-space ones
+    beyond e^+-40, bounded ones within e^-40 of a bound in the logistic coordinate (an
+    unidentified viscosity of a test too short to see it relax goes to infinity)."""
+    out = []
+    for i, name in enumerate(coords.free):
+        kind = coords.kinds[i][0]
+        if kind != "identity" and abs(float(theta[i])) > _DRIFT:
+            out.append(f"{name} ({values[name]:.3g})")
+    return out
 
 
 def _evaluate(fj, theta):

@@ -144,6 +144,15 @@ def test_a_trial_point_where_the_simulation_raises_is_rejected_not_fatal():
         fit_least_squares(residuals, {"x": 2.0}, ("x",))
 
 
+def test_a_parameter_the_data_do_not_bound_is_named():
+    """r = (1/a, b - 2): the cost falls for ever as a grows (like the viscosity of an approach
+    too short to show relaxation), so a runs off in its log coordinate; the result names a,
+    not the well-determined b (fitted to 2)."""
+    res = fit_least_squares(lambda v: jnp.stack([1.0 / v["a"], v["b"] - 2.0]), {"a": 1.0, "b": 1.0}, ("a", "b"), throw=False)
+    assert res.values["a"] > 1e17 and res.values["b"] == pytest.approx(2.0, rel=1e-8)
+    assert "the data do not bound a (" in res.message and "b (" not in res.message
+
+
 def test_cli_reports_a_simulation_that_raises_inside_xla_in_one_line(monkeypatch, capsys):
     """A failure raised while XLA runs (here a host callback, as a singular factorisation) ends
     the command with exit code 1 and one line on stderr, no traceback."""
