@@ -219,3 +219,33 @@ def test_vmapped_chunks_are_sharded_over_several_local_devices(tmp_path):
     out = subprocess.run([sys.executable, "-c", _SHARDED_SCRIPT, str(tmp_path / "s.sqlite")], capture_output=True,
                          text=True, env=env, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_vmapped_and_looped_transit_sweeps_give_the_same_numbers(tmp_path):
+    """Transits (G*, R*, a* varied; refinement 1, a cell of radius 1) as one vmapped march per
+    chunk of two, against the host march one case at a time: the same transit times to 1e-9
+    relative (about 1e-12 seen), the same steps. The throat of half the cell's radius
+    degenerates the plasma mesh at this refinement; both executors record that case as failed,
+    and the vmapped one names the step and the element (its partner in the chunk is unaffected)."""
+    from jaxcell.sweeps import TransitSweep
+
+    task = TransitSweep(cell_radius=1.0, mu=10.0, tension=1.0, dp_eff=0.5, capillary_factor=1.5, delta=0.05,
+                        refinement=1, target_displacement=0.1)
+    cases = [{"G_star": 200.0, "R_star": 0.75, "a_star": 3.0}, {"G_star": 200.0, "R_star": 0.5, "a_star": 2.0},
+             {"G_star": 400.0, "R_star": 0.8, "a_star": 4.0}]
+    run_sweep(task, cases, str(tmp_path / "loop.sqlite"), executor=Loop())
+    run_sweep(task, cases, str(tmp_path / "vmap.sqlite"), executor=Vmapped(chunk_size=2))
+    with ResultsStore(str(tmp_path / "loop.sqlite"), task.describe()) as a, ResultsStore(str(tmp_path / "vmap.sqlite"), task.describe()) as b:
+        loop, vmap = a.rows(), b.rows()
+    loop, vmap = ({r["params"]["R_star"]: r for r in rows} for rows in (loop, vmap))
+    assert {k: r["status"] for k, r in loop.items()} == {k: r["status"] for k, r in vmap.items()} == {
+        0.75: "done", 0.5: "failed", 0.8: "done"}
+    for x, y in zip(loop.values(), (vmap[k] for k in loop)):
+        assert x["params"] == y["params"]
+        if x["status"] == "done":
+            print("T*", x["result"]["T_star"], y["result"]["T_star"], "steps", x["result"]["steps"])
+            assert y["result"]["T_star"] == pytest.approx(x["result"]["T_star"], rel=1e-9)
+            assert y["result"]["steps"] == x["result"]["steps"]
+            assert abs(y["result"]["volume_change"]) < 1e-8
+    assert "degenerated" in loop[0.5]["error"] and "degenerated" in vmap[0.5]["error"]
+    assert "coupled step" in vmap[0.5]["error"] and "element" in vmap[0.5]["error"]

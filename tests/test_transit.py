@@ -17,14 +17,15 @@ def test_the_capillary_mesh_follows_the_wall_and_rebuilds_around_a_moved_cell():
     surface = Constriction(0.8, 20.0, 1.0, 0.0)
 
     def wall(z):
-        return np.asarray(surface.wall_radius(np.asarray(z, dtype=float)))
+        return surface.wall_radius(z)
 
     assert float(wall(0.0)) == pytest.approx(0.8) and float(wall(5.0)) == pytest.approx(1.0)
     mesh, layout = capillary_with_cell(wall, -12.0, 12.0, 0.4, -6.0, refinement=2)
     z = np.linspace(-12.0, 12.0, 200001)
     # the wall edges are quadratic interpolants of the arc: 1e-3 relative
     assert element_areas(mesh).sum() == pytest.approx(np.trapezoid(wall(z), z), rel=1e-3)
-    assert np.array_equal(layout.nodes(np.asarray(mesh.nodes)), np.asarray(mesh.nodes))
+    # the rebuild (jit-compiled) reproduces the built mesh to rounding
+    np.testing.assert_allclose(layout.nodes(np.asarray(mesh.nodes)), np.asarray(mesh.nodes), rtol=0, atol=1e-13)
     moved = np.asarray(mesh.nodes).copy()
     cell = np.unique(np.asarray(mesh.elements)[: layout.n_cell_elements])
     moved[cell, 1] += 5.5  # into the constriction
@@ -177,3 +178,21 @@ def test_a_transit_cut_short_reports_no_times_rather_than_a_number():
                 max_steps=3)
     assert not r.completed and len(r.times) == 4
     assert r.entry_time_s is None and r.exit_time_s is None and r.transit_time_s is None
+
+
+def test_a_batch_of_transits_checks_its_cases_and_raises_on_a_failed_one():
+    """``transit_batch`` rejects a case that sets a shared (topology) argument, and with
+    ``throw=True`` a failed case raises ``SolverError`` naming the case, the step and the cause
+    (the throat of half the cell's radius degenerates the plasma mesh at refinement 1)."""
+    from jaxcell.flow.transit import transit_batch
+    from jaxcell.solvers.newton import SolverError
+
+    common = dict(capillary_radius=1.5, cell_radius=1.0, refinement=1, target_displacement=0.1)
+    case = dict(material=maxwell(100.0, 10.0), tension=1.0, pressure_drop=4.0, min_radius=0.5, curvature_radius=2.0,
+                delta=0.05)
+    with pytest.raises(ParameterError, match="refinement"):
+        transit_batch([dict(case, refinement=2)], **common)
+    with pytest.raises(ParameterError, match="empty"):
+        transit_batch([], **common)
+    with pytest.raises(SolverError, match=r"case 0: coupled step \d+ at t = .*degenerated: element \d+"):
+        transit_batch([case], **common)

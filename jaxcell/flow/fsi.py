@@ -24,6 +24,7 @@ import numpy as np
 
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
+from ..mesh.quality import element_jacobian_ratios
 from ..solvers.linear import xla_failure_reason, xla_runtime_failure
 from ..solvers.newton import RESULTS, Newton, SolverError, root_solve
 from .drop import HarmonicExtension, checked_march, region_integral
@@ -139,6 +140,52 @@ class CellFlowHistory(eqx.Module):
 MAX_STEP_OVERSHOOT = 3.0
 
 
+class CoupledSetup(eqx.Module):
+    """What a coupled march needs besides its state: the first step's system (``CellStep`` at
+    the initial mesh, with the initial history), the cell's node ids and its surface node ids
+    (sorted; the march records their positions)."""
+
+    system: CellStep
+    cell_nodes: np.ndarray
+    surface_nodes: np.ndarray
+
+
+def coupled_setup(
+    mesh, inside: np.ndarray, material, *, tension: float, dt: float, end_pressures=None,
+    viscosity: float = PLASMA_VISCOSITY, obstacle=None, penalty_factor: float = 1e3, contact_smoothing: float = 0.0,
+) -> CoupledSetup:
+    """The coupled step of a cell (the elements ``inside``) in the tube ``mesh``, for
+    ``simulate_cell_in_flow`` and the jit-able ``march_in_flow`` (arguments as there)."""
+    inside, surface, _ = checked_march(mesh, inside, viscosity, tension, dt, 1)
+    elements = np.asarray(mesh.elements, dtype=np.int64)
+    ends = dict(end_pressures or {"inlet": 0.0, "outlet": 0.0})
+    # boundary conditions, end loads and the pattern as for the plasma alone
+    plasma = StokesProblem.build(mesh, viscosity, end_pressures=ends, velocities={"wall": (0.0, 0.0)})
+    pattern = SparsityPattern.build(element_dofs(elements, mesh.n_nodes), edge_dofs(surface), plasma.pattern.n_dofs,
+                                    np.asarray(plasma.dirichlet_dofs))
+    nq = forms.ELEMENT.weights.shape[0]
+    h0 = material.initial_history()
+    history = jax.tree.map(lambda a: jnp.broadcast_to(a, (int(inside.sum()), nq) + a.shape), h0)
+    size = mesh.size
+    scale = tension * size + max(abs(v) for v in ends.values()) * size**2 + float(material.modulus_scale) * size**2 * 1e-3
+    contact = {}
+    if obstacle is not None:
+        X_s = np.asarray(mesh.nodes)[surface]
+        h_min = float(np.min(np.linalg.norm(np.diff(X_s, axis=1), axis=-1)))
+        k = penalty_factor * (float(material.modulus_scale) + 2.0 * tension / size) / h_min
+        contact = dict(obstacle=obstacle, contact_stiffness=jnp.asarray(k), contact_smoothing=float(contact_smoothing),
+                       contact_weights=jax.vmap(forms.edge_contact_weights)(jnp.asarray(X_s)))
+    system = CellStep(
+        jnp.asarray(mesh.nodes, float), jnp.asarray(mesh.nodes, float),
+        jnp.asarray(elements[~inside], jnp.int32), jnp.asarray(np.flatnonzero(~inside), jnp.int32),
+        jnp.asarray(elements[inside], jnp.int32), jnp.asarray(np.flatnonzero(inside), jnp.int32),
+        jnp.asarray(float(viscosity)), material, history, jnp.asarray(float(tension)), jnp.asarray(surface, jnp.int32),
+        plasma.end_edges, plasma.end_pressure, jnp.asarray(float(dt)), plasma.dirichlet_dofs, pattern, jnp.asarray(scale),
+        **contact,
+    )
+    return CoupledSetup(system, np.unique(elements[inside]), np.unique(surface))
+
+
 def simulate_cell_in_flow(
     mesh, inside: np.ndarray, material, *, tension: float, dt: float, n_steps: int, end_pressures=None,
     viscosity: float = PLASMA_VISCOSITY, mesh_motion=None, stop=None, target_displacement=None, max_dt=None,
@@ -156,44 +203,23 @@ def simulate_cell_in_flow(
     is halved; after ``max_cutbacks`` retries the error says where and why.
     obstacle: a rigid surface the cell's surface nodes may not cross (frictionless penalty
     contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``)."""
-    inside, surface, n_steps = checked_march(mesh, inside, viscosity, tension, dt, n_steps)
+    inside, _, n_steps = checked_march(mesh, inside, viscosity, tension, dt, n_steps)
+    setup = coupled_setup(mesh, inside, material, tension=tension, dt=dt, end_pressures=end_pressures,
+                          viscosity=viscosity, obstacle=obstacle, penalty_factor=penalty_factor,
+                          contact_smoothing=contact_smoothing)
     elements = np.asarray(mesh.elements, dtype=np.int64)
-    ends = dict(end_pressures or {"inlet": 0.0, "outlet": 0.0})
-    # boundary conditions, end loads and the pattern as for the plasma alone
-    plasma = StokesProblem.build(mesh, viscosity, end_pressures=ends, velocities={"wall": (0.0, 0.0)})
-    n_dofs = plasma.pattern.n_dofs
-    pattern = SparsityPattern.build(element_dofs(elements, mesh.n_nodes), edge_dofs(surface), n_dofs,
-                                    np.asarray(plasma.dirichlet_dofs))
-    cell_nodes = np.unique(elements[inside])
+    cell_nodes, history = np.asarray(setup.cell_nodes), setup.system.history
     if mesh_motion is None:
         harmonic = HarmonicExtension(mesh, cell_nodes)
         mesh_motion = lambda x: harmonic(x[cell_nodes] - np.asarray(mesh.nodes)[cell_nodes])  # noqa: E731
-    nq = forms.ELEMENT.weights.shape[0]
-    h0 = material.initial_history()
-    history = jax.tree.map(lambda a: jnp.broadcast_to(a, (int(inside.sum()), nq) + a.shape), h0)
-    size = mesh.size
-    scale = tension * size + max(abs(v) for v in ends.values()) * size**2 + float(material.modulus_scale) * size**2 * 1e-3
-    reference = jnp.asarray(mesh.nodes)
-    contact = {}
-    if obstacle is not None:
-        X_s = np.asarray(mesh.nodes)[surface]
-        h_min = float(np.min(np.linalg.norm(np.diff(X_s, axis=1), axis=-1)))
-        k = penalty_factor * (float(material.modulus_scale) + 2.0 * tension / size) / h_min
-        contact = dict(obstacle=obstacle, contact_stiffness=jnp.asarray(k), contact_smoothing=float(contact_smoothing),
-                       contact_weights=jax.vmap(forms.edge_contact_weights)(jnp.asarray(X_s)))
-    fixed = (jnp.asarray(elements[~inside], jnp.int32), jnp.asarray(np.flatnonzero(~inside), jnp.int32),
-             jnp.asarray(elements[inside], jnp.int32), jnp.asarray(np.flatnonzero(inside), jnp.int32))
     nodes = np.asarray(mesh.nodes, dtype=float)
-    x = jnp.zeros(n_dofs)
+    x = jnp.zeros(setup.system.pattern.n_dofs)
     times, shapes, volumes, speeds = [], [], [], []
     t, step_size = 0.0, float(dt)
     for step in range(n_steps):
         for cut in range(max_cutbacks + 1):
-            system = CellStep(
-                jnp.asarray(nodes), reference, *fixed, jnp.asarray(float(viscosity)), material, history,
-                jnp.asarray(float(tension)), jnp.asarray(surface, jnp.int32), plasma.end_edges, plasma.end_pressure,
-                jnp.asarray(step_size), plasma.dirichlet_dofs, pattern, jnp.asarray(scale), **contact,
-            )
+            system = eqx.tree_at(lambda s: (s.nodes, s.history, s.dt), setup.system,
+                                 (jnp.asarray(nodes), history, jnp.asarray(step_size)))
             jump = 0.0
             try:
                 x_new, code, iters, norm, history_new = _coupled_step(system, x)
@@ -222,7 +248,7 @@ def simulate_cell_in_flow(
         nodes = mesh_motion(moved)
         t += step_size
         times.append(t)
-        shapes.append(nodes[np.unique(surface)].copy())
+        shapes.append(nodes[np.asarray(setup.surface_nodes)].copy())
         volumes.append(region_integral(nodes, elements[inside]))
         if progress is not None:
             progress(step + 1, n_steps)
@@ -234,3 +260,114 @@ def simulate_cell_in_flow(
             if max_dt is not None:
                 step_size = min(step_size, float(max_dt))
     return CellFlowHistory(np.asarray(times), np.asarray(shapes), np.asarray(volumes), np.asarray(speeds), nodes)
+
+
+class MARCH(eqx.Enumeration):
+    """How a jit-compiled march (``march_in_flow``) ended."""
+
+    running = "the march is still running"
+    stopped = "the stop condition was met"
+    step_limit = "the step limit was reached before the stop condition"
+    solver_failed = "a coupled step failed after every cut-back"
+    mesh_degenerated = "the moving plasma mesh degenerated"
+    left_segment = "the cell came too close to the ends of the segment"
+
+
+class MarchRecord(eqx.Module):
+    """A jit-compiled march: the first ``steps`` entries of ``times`` (s), ``surface`` (the
+    surface nodes, sorted by id, (n_steps, s, 2) um) and ``volumes`` (um^3) are the accepted
+    steps; ``result`` a ``MARCH`` code; where it failed: the time (s), the step, its size (s),
+    the last residual norm (pN), Newton iterations and the mesh's worst Jacobian ratio and element."""
+
+    times: jax.Array
+    surface: jax.Array
+    volumes: jax.Array
+    steps: jax.Array
+    result: jax.Array
+    t: jax.Array
+    dt: jax.Array
+    residual: jax.Array
+    iterations: jax.Array
+    newton_result: jax.Array
+    worst_jacobian_ratio: jax.Array
+    worst_element: jax.Array
+
+    def message(self) -> str:
+        """Where and why a march failed (for one case, on the host)."""
+        code = int(self.result)
+        why = MARCH._index_to_message[code]
+        if code == MARCH.solver_failed._value:
+            why += (f": {RESULTS._index_to_message[int(self.newton_result)]} or a step too long "
+                    f"(residual {float(self.residual):.3g} pN after {int(self.iterations)} iterations)")
+        elif code == MARCH.mesh_degenerated._value:
+            why += f": element {int(self.worst_element)} has Jacobian ratio {float(self.worst_jacobian_ratio):.3g}"
+        return f"coupled step {int(self.steps)} at t = {float(self.t):.4g} s (dt {float(self.dt):.3g} s): {why}"
+
+
+def march_in_flow(setup: CoupledSetup, elements, *, mesh_motion, stop, n_steps: int, target_displacement,
+                  max_cutbacks: int = 6, min_jacobian_ratio: float = 1e-3) -> MarchRecord:
+    """The adaptive march of ``simulate_cell_in_flow`` as one pure, jit-able (and vmappable)
+    ``lax.while_loop``: the same steps, step-size control and cut-backs, from ``setup``.
+
+    mesh_motion(nodes) -> (node positions with the plasma rebuilt around the moved cell nodes,
+    whether they fit the segment); stop(nodes) -> True ends the march; ``elements`` (n_el, 9)
+    for the mesh quality (below ``min_jacobian_ratio`` the march ends as degenerated). Every
+    outcome is a ``MARCH`` code in the record, never an exception, so a batch survives a
+    failed case. ``n_steps``, ``max_cutbacks`` are static; ``target_displacement`` (um) may be
+    traced."""
+    system0 = setup.system
+    cell = jnp.asarray(setup.cell_nodes)
+    recorded = jnp.asarray(setup.surface_nodes)
+    elements = jnp.asarray(elements)
+    cell_elements = system0.cell_elements
+    n_u = 2 * system0.nodes.shape[0]
+    target = jnp.asarray(target_displacement, float)
+    running = MARCH.running._value
+
+    def volume(nodes):
+        return jnp.sum(jax.vmap(forms.reference_volumes)(nodes[cell_elements]))
+
+    def zeros(shape):
+        return jnp.zeros(shape, float)
+
+    state = dict(
+        nodes=system0.nodes, x=jnp.zeros(system0.pattern.n_dofs), history=system0.history, t=jnp.asarray(0.0),
+        dt=jnp.asarray(system0.dt, float), steps=jnp.asarray(0), cuts=jnp.asarray(0), result=jnp.asarray(running),
+        times=zeros(n_steps), surface=zeros((n_steps, recorded.size, 2)), volumes=zeros(n_steps),
+        residual=jnp.asarray(0.0), iterations=jnp.asarray(0), newton_result=jnp.asarray(0), worst=jnp.asarray(1.0),
+        worst_element=jnp.asarray(0),
+    )
+
+    def body(s):
+        system = eqx.tree_at(lambda q: (q.nodes, q.history, q.dt), system0, (s["nodes"], s["history"], s["dt"]))
+        x_new, code, iters, norm, history_new = _coupled_step(system, s["x"])
+        v = x_new[:n_u].reshape(-1, 2)
+        jump = s["dt"] * jnp.max(jnp.abs(v[cell]))
+        converged = (code == RESULTS.successful._value) & jnp.isfinite(jump)
+        ok = converged & (jump <= MAX_STEP_OVERSHOOT * target)
+        nodes, fits = mesh_motion(s["nodes"].at[cell].add(s["dt"] * v[cell]))
+        ratios = element_jacobian_ratios(nodes[elements])
+        worst, worst_element = jnp.min(ratios), jnp.argmin(ratios)
+        accept = ok & fits & (worst >= min_jacobian_ratio)
+        t, k = s["t"] + s["dt"], s["steps"]
+        cuts = jnp.where(ok, 0, s["cuts"] + 1)
+        result = jnp.select(
+            [ok & ~fits, ok & fits & ~(worst >= min_jacobian_ratio), cuts > max_cutbacks,
+             accept & stop(nodes), accept & (k + 1 >= n_steps)],
+            [MARCH.left_segment._value, MARCH.mesh_degenerated._value, MARCH.solver_failed._value,
+             MARCH.stopped._value, MARCH.step_limit._value], running)
+        grow = jnp.minimum(2.0, target / jnp.maximum(jump, 1e-300))
+        cut = jnp.where(converged, jnp.maximum(0.05, 0.8 * target / jump), 0.5)
+        new = dict(s, result=result, cuts=cuts, residual=norm, iterations=iters, newton_result=code, worst=worst,
+                   worst_element=worst_element, dt=s["dt"] * jnp.where(ok, grow, cut))
+        stepped = dict(new, nodes=nodes, x=x_new, history=history_new, t=t, steps=k + 1,
+                       times=s["times"].at[k].set(t), surface=s["surface"].at[k].set(nodes[recorded]),
+                       volumes=s["volumes"].at[k].set(volume(nodes)))
+        # a failed accepted step keeps the state at its start (and the step size that failed)
+        failed = result != running
+        out = jax.tree.map(lambda a, b: jnp.where(accept, a, b), stepped, new)
+        return dict(out, dt=jnp.where(failed & ~accept, s["dt"], out["dt"]))
+
+    s = jax.lax.while_loop(lambda s: s["result"] == running, body, state)
+    return MarchRecord(s["times"], s["surface"], s["volumes"], s["steps"], s["result"], s["t"], s["dt"], s["residual"],
+                       s["iterations"], s["newton_result"], s["worst"], s["worst_element"])

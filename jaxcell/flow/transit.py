@@ -18,13 +18,15 @@ between the cell and the wall degenerates.
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_positive
+from .._validate import ParameterError, check_integer, check_positive
 from ..contact.obstacles import Constriction
-from ..mesh.capillary import capillary_with_cell, check_plasma_quality
-from .fsi import simulate_cell_in_flow
+from ..mesh.capillary import capillary_with_cell, check_plasma_quality, plasma_nodes
+from ..solvers.newton import SolverError
+from .fsi import MARCH, CoupledSetup, coupled_setup, march_in_flow, simulate_cell_in_flow
 from .stokes import PLASMA_VISCOSITY
 
 
@@ -47,6 +49,7 @@ class TransitResult(eqx.Module):
     completed: bool
     inlet_z: float
     outlet_z: float
+    error: str | None = None  # where and why a case of ``transit_batch`` failed (throw=False); None otherwise
 
 
 def _crossing(times, values, level) -> float | None:
@@ -58,6 +61,70 @@ def _crossing(times, values, level) -> float | None:
         return float(times[0])
     t0, t1, v0, v1 = times[k - 1], times[k], values[k - 1], values[k]
     return float(t0 + (level - v0) * (t1 - t0) / (v1 - v0))
+
+
+class _Case(eqx.Module):
+    """One transit's geometry, mesh and march settings (host side)."""
+
+    surface: Constriction
+    mesh: object
+    layout: object
+    inside: np.ndarray
+    step: float  # target displacement per step, um
+    dt0: float  # first step, s
+    setup_args: dict
+
+
+def _prepare(material, *, tension, pressure_drop, capillary_radius, min_radius, curvature_radius, cell_radius,
+             viscosity, delta, start_gap, upstream, downstream, refinement, target_displacement, dt,
+             tube_elements=None) -> _Case:
+    dp = float(check_positive("pressure_drop", pressure_drop, unit="Pa"))
+    a = float(check_positive("cell_radius", cell_radius, unit="um"))
+    surface = Constriction(min_radius, curvature_radius, capillary_radius, delta)
+    l = float(surface.half_length)
+    Rc = float(capillary_radius)
+    if not a < 0.9 * Rc:
+        raise ParameterError(f"cell_radius = {a:g} um must be below 0.9 x capillary_radius = {0.9 * Rc:g} um "
+                             "(the cell starts in the straight capillary with a plasma gap)")
+    gap = 0.5 * a if start_gap is None else float(check_positive("start_gap", start_gap, unit="um"))
+    zc = -l - gap - a
+    z0 = zc - a - (4.0 * Rc if upstream is None else float(upstream))
+    z1 = l + 2.0 * a + (4.0 * Rc if downstream is None else float(downstream))
+    mesh, layout = capillary_with_cell(surface.wall_radius, z0, z1, a, zc, refinement=refinement,
+                                       tube_elements=tube_elements)
+    inside = np.zeros(mesh.n_elements, dtype=bool)
+    inside[: layout.n_cell_elements] = True
+    u_mean = dp * Rc**2 / (8.0 * float(viscosity) * (z1 - z0))  # Poiseuille, a straight capillary
+    step = a / 40.0 if target_displacement is None else float(check_positive("target_displacement", target_displacement, unit="um"))
+    dt0 = step / (2.0 * u_mean) if dt is None else float(check_positive("dt", dt, unit="s"))
+    setup_args = dict(tension=tension, dt=dt0, end_pressures={"inlet": dp, "outlet": 0.0}, viscosity=viscosity,
+                      obstacle=surface)
+    return _Case(surface, mesh, layout, inside, step, dt0, setup_args)
+
+
+def _result(case: _Case, times, shapes, volumes, error=None) -> TransitResult:
+    """The transit's record from the march's accepted steps (times (n,), the sorted surface nodes
+    (n, s, 2), volumes (n,))."""
+    surface_nodes, l, mesh = case.layout.surface, float(case.surface.half_length), case.mesh
+    # the march records the surface nodes in increasing id order; the outline follows the chain
+    recorded = np.unique(surface_nodes)
+    if shapes.shape[1] != recorded.size:
+        raise RuntimeError(f"transit: the march recorded {shapes.shape[1]} surface nodes, the layout has {recorded.size}")
+    chain = np.searchsorted(recorded, surface_nodes)
+    first = np.asarray(mesh.nodes)[surface_nodes]
+    front = np.concatenate([[first[:, 1].max()], shapes[:, :, 1].max(axis=1)])
+    rear = np.concatenate([[first[:, 1].min()], shapes[:, :, 1].min(axis=1)])
+    times = np.concatenate([[0.0], times])
+    t_in, t_out = _crossing(times, front, -l), _crossing(times, rear, l)
+    done = t_in is not None and t_out is not None
+    outline = np.concatenate([first[None], shapes[:, chain]])
+    return TransitResult(
+        times=times, front_z=front, rear_z=rear,
+        tip_velocity=np.gradient(front, times) if times.size > 1 else np.zeros(1), volumes=np.asarray(volumes),
+        outline=outline, min_gap_um=float(np.min(np.asarray(case.surface.signed_distance(jnp.asarray(outline))))),
+        entry_time_s=t_in, exit_time_s=t_out, transit_time_s=(t_out - t_in) if done else None, completed=done,
+        inlet_z=-l, outlet_z=l, error=error,
+    )
 
 
 def transit(
@@ -75,26 +142,11 @@ def transit(
     extends ``upstream`` and ``downstream`` (default 4 capillary radii beyond the cell's
     start and the constriction's outlet plus a cell diameter). Steps adapt so that the cell
     moves about ``target_displacement`` um per step (default a fortieth of its radius)."""
-    dp = float(check_positive("pressure_drop", pressure_drop, unit="Pa"))
-    a = float(check_positive("cell_radius", cell_radius, unit="um"))
-    surface = Constriction(min_radius, curvature_radius, capillary_radius, delta)
-    l = float(surface.half_length)
-    Rc = float(capillary_radius)
-
-    def wall(z):
-        return np.asarray(surface.wall_radius(jnp.asarray(z, dtype=float)))
-
-    if not a < 0.9 * Rc:
-        raise ParameterError(f"cell_radius = {a:g} um must be below 0.9 x capillary_radius = {0.9 * Rc:g} um "
-                             "(the cell starts in the straight capillary with a plasma gap)")
-    gap = 0.5 * a if start_gap is None else float(check_positive("start_gap", start_gap, unit="um"))
-    zc = -l - gap - a
-    z0 = zc - a - (4.0 * Rc if upstream is None else float(upstream))
-    z1 = l + 2.0 * a + (4.0 * Rc if downstream is None else float(downstream))
-    mesh, layout = capillary_with_cell(wall, z0, z1, a, zc, refinement=refinement)
-    inside = np.zeros(mesh.n_elements, dtype=bool)
-    inside[: layout.n_cell_elements] = True
-    surface_nodes = layout.surface
+    case = _prepare(material, tension=tension, pressure_drop=pressure_drop, capillary_radius=capillary_radius,
+                    min_radius=min_radius, curvature_radius=curvature_radius, cell_radius=cell_radius,
+                    viscosity=viscosity, delta=delta, start_gap=start_gap, upstream=upstream, downstream=downstream,
+                    refinement=refinement, target_displacement=target_displacement, dt=dt)
+    mesh, layout, l = case.mesh, case.layout, float(case.surface.half_length)
 
     def motion(x):
         out = layout.nodes(x)
@@ -102,31 +154,96 @@ def transit(
         return out
 
     def stop(t, x):
-        return float(np.min(x[surface_nodes, 1])) > l
+        return float(np.min(x[layout.surface, 1])) > l
 
-    u_mean = dp * Rc**2 / (8.0 * float(viscosity) * (z1 - z0))  # Poiseuille, a straight capillary
-    step = a / 40.0 if target_displacement is None else float(check_positive("target_displacement", target_displacement, unit="um"))
-    dt0 = step / (2.0 * u_mean) if dt is None else float(check_positive("dt", dt, unit="s"))
-    h = simulate_cell_in_flow(mesh, inside, material, tension=tension, dt=dt0, n_steps=max_steps,
-                              end_pressures={"inlet": dp, "outlet": 0.0}, viscosity=viscosity, mesh_motion=motion,
-                              stop=stop, target_displacement=step, obstacle=surface, progress=progress)
-    # the march records the surface nodes in increasing id order; the outline follows the chain
-    recorded = np.unique(surface_nodes)
-    if h.surface.shape[1] != recorded.size:
-        raise RuntimeError(f"transit: the march recorded {h.surface.shape[1]} surface nodes, the layout has {recorded.size}")
-    chain = np.searchsorted(recorded, surface_nodes)
-    front = h.surface[:, :, 1].max(axis=1)
-    rear = h.surface[:, :, 1].min(axis=1)
-    times = np.concatenate([[0.0], h.times])
-    first = mesh.nodes[surface_nodes, 1]
-    front = np.concatenate([[first.max()], front])
-    rear = np.concatenate([[first.min()], rear])
-    t_in, t_out = _crossing(times, front, -l), _crossing(times, rear, l)
-    done = t_in is not None and t_out is not None
-    return TransitResult(
-        times=times, front_z=front, rear_z=rear, tip_velocity=np.gradient(front, times), volumes=h.volumes,
-        outline=np.concatenate([np.asarray(mesh.nodes)[surface_nodes][None], np.asarray(h.surface)[:, chain]]),
-        min_gap_um=float(np.min(np.asarray(surface.signed_distance(jnp.asarray(h.surface))))),
-        entry_time_s=t_in, exit_time_s=t_out, transit_time_s=(t_out - t_in) if done else None, completed=done,
-        inlet_z=-l, outlet_z=l,
-    )
+    args = dict(case.setup_args)
+    h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
+                              target_displacement=case.step, progress=progress, **args)
+    return _result(case, h.times, h.surface, h.volumes)
+
+
+#: Arguments of ``transit`` that a case of ``transit_batch`` may set; the others fix the topology.
+PER_CASE = ("material", "tension", "pressure_drop", "min_radius", "curvature_radius", "viscosity", "delta", "start_gap")
+
+
+def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinement: int = 3,
+                  target_displacement: float | None = None, max_steps: int = 5000, upstream: float | None = None,
+                  downstream: float | None = None, throw: bool = True) -> list[TransitResult]:
+    """Transits of several ``cases`` (dicts of ``PER_CASE`` arguments of ``transit``) run as
+    one vmapped, jit-compiled march over one mesh topology: the plasma mesh is rebuilt around
+    each cell in jax.numpy, and each case adapts its own steps (the batch runs until its
+    slowest case is done). The same steps and numbers as ``transit``, case by case.
+
+    A failed case (solver, mesh degeneration) raises ``SolverError`` with ``throw=True``;
+    with ``throw=False`` its result carries ``error`` (the message) and the steps before it."""
+    cases = [dict(c) for c in cases]
+    if not cases:
+        raise ParameterError("transit_batch: cases is empty (give at least one case)")
+    for i, c in enumerate(cases):
+        unknown = sorted(set(c) - set(PER_CASE))
+        if unknown:
+            raise ParameterError(f"transit_batch: case {i} sets {unknown[0]!r}, which is not one of {', '.join(PER_CASE)} "
+                                 "(the rest are shared by the batch)")
+        missing = [k for k in ("material", "tension", "pressure_drop", "min_radius", "curvature_radius") if k not in c]
+        if missing:
+            raise ParameterError(f"transit_batch: case {i} lacks {missing[0]!r}")
+    max_steps = check_integer("max_steps", max_steps, 1)
+    shared = dict(capillary_radius=capillary_radius, cell_radius=cell_radius, refinement=refinement,
+                  target_displacement=target_displacement, upstream=upstream, downstream=downstream, dt=None)
+    full = [dict(dict(viscosity=PLASMA_VISCOSITY, delta=0.1, start_gap=None), **c) for c in cases]
+    drafts = [_prepare(**shared, **c) for c in full]
+    # one topology: as many element rows up- and downstream as the longest segment needs
+    rows = (max(d.layout.n_up for d in drafts), max(d.layout.n_down for d in drafts))
+    built = [_prepare(**shared, **c, tube_elements=rows) for c in full]
+    first = built[0]
+    for i, b in enumerate(built[1:], 1):
+        same = (np.array_equal(b.mesh.elements, first.mesh.elements) and np.array_equal(b.layout.tw, first.layout.tw)
+                and all(np.array_equal(p, q) for p, q in zip(b.layout.parts, first.layout.parts)))
+        if not same:  # pragma: no cover - the node numbering depends only on the topology
+            raise ParameterError(f"transit_batch: case {i} does not share case 0's mesh topology")
+    setups = [coupled_setup(b.mesh, b.inside, c["material"], **b.setup_args) for b, c in zip(built, full)]
+    layout, elements = first.layout, np.asarray(first.mesh.elements)
+    shared_fields = lambda s: (s.plasma_elements, s.plasma_ids, s.cell_elements, s.cell_ids, s.surface,  # noqa: E731
+                               s.end_edges, s.dirichlet_dofs, s.pattern)
+    systems = [s.system for s in setups]
+    stacked = jax.tree.map(lambda *a: jnp.stack(a), *systems)
+    stacked = eqx.tree_at(shared_fields, stacked, shared_fields(systems[0]))
+    axes = eqx.tree_at(shared_fields, jax.tree.map(lambda _: 0, stacked), (None,) * 8)
+    geometry = dict(z0=jnp.asarray([b.layout.z0 for b in built]), z1=jnp.asarray([b.layout.z1 for b in built]),
+                    step=jnp.asarray([b.step for b in built]))
+    record = _batched_march(stacked, geometry, layout, elements, setups[0].cell_nodes, setups[0].surface_nodes,
+                            axes, max_steps)
+    record = jax.tree.map(np.asarray, record)
+    out = []
+    for i, b in enumerate(built):
+        rec = jax.tree.map(lambda a: a[i], record)
+        n = int(rec.steps)
+        error = None
+        if int(rec.result) not in (MARCH.stopped._value, MARCH.step_limit._value):
+            error = rec.message()
+            if throw:
+                raise SolverError(f"transit_batch: case {i}: {error}")
+        out.append(_result(b, rec.times[:n], rec.surface[:n], rec.volumes[:n], error=error))
+    return out
+
+
+def _batched_march(stacked, geometry, layout, elements, cell_nodes, surface_nodes, axes, max_steps):
+    key = (id(layout), max_steps, jax.tree.structure(stacked))
+    fn = _BATCHED.get(key)
+    if fn is None:
+        def one(system, geo):
+            wall = system.obstacle.wall_radius
+            l = system.obstacle.half_length
+            setup = CoupledSetup(system, cell_nodes, surface_nodes)
+            return march_in_flow(
+                setup, elements, n_steps=max_steps, target_displacement=geo["step"],
+                mesh_motion=lambda x: plasma_nodes(layout, x, wall, geo["z0"], geo["z1"]),
+                stop=lambda x: jnp.min(x[layout.surface, 1]) > l)
+
+        fn = eqx.filter_jit(eqx.filter_vmap(one, in_axes=(axes, 0)))
+        _BATCHED.clear()  # one compiled program at a time (it holds the mesh)
+        _BATCHED[key] = fn
+    return fn(stacked, geometry)
+
+
+_BATCHED: dict = {}

@@ -11,10 +11,13 @@ function of the cell surface: the arbitrary Lagrangian-Eulerian mesh motion of t
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Callable
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .._validate import ParameterError, check_integer, check_positive
@@ -24,31 +27,39 @@ from .structured import Mesh, _coons, _geometric, _grid_elements, _q9_params, ha
 CAPILLARY_TAGS = ("axis", "wall", "inlet", "outlet")
 
 
-def _graded_from(length: float, n: int, first: float) -> np.ndarray:
+def _graded_from(length, n: int, first):
     """n element widths summing to ``length``, the first about ``first``, growing (or shrinking)
-    geometrically; the ratio is found by bisection."""
-    if abs(length - n * first) < 1e-12 * length or n == 1:
-        return np.full(n, length / n)
+    geometrically; the ratio is found by bisection (jit-able; ``n`` is static)."""
+    length, first = jnp.asarray(length, float), jnp.asarray(first, float)
+    if n == 1:
+        return length[None]
 
     def total(q):
-        return first * n if abs(q - 1.0) < 1e-12 else first * (q**n - 1.0) / (q - 1.0)
+        return jnp.where(jnp.abs(q - 1.0) < 1e-12, first * n, first * (q**n - 1.0) / jnp.where(q == 1.0, 1.0, q - 1.0))
 
-    lo, hi = (1.0, 2.0) if length > n * first else (1e-3, 1.0)
-    while total(hi) < length:
-        lo, hi = hi, 2.0 * hi
-    for _ in range(200):
-        q = 0.5 * (lo + hi)
-        lo, hi = (q, hi) if total(q) < length else (lo, q)
-    w = first * (0.5 * (lo + hi)) ** np.arange(n)
-    return w * (length / w.sum())
+    grow = length > n * first
+    lo, hi = jnp.where(grow, 1.0, 1e-3), jnp.where(grow, 2.0, 1.0)
+    lo, hi = jax.lax.while_loop(lambda b: total(b[1]) < length, lambda b: (b[1], 2.0 * b[1]), (lo, hi))
+
+    def halve(_, b):
+        q = 0.5 * (b[0] + b[1])
+        short = total(q) < length
+        return jnp.where(short, q, b[0]), jnp.where(short, b[1], q)
+
+    lo, hi = jax.lax.fori_loop(0, 200, halve, (lo, hi))
+    w = first * (0.5 * (lo + hi)) ** jnp.arange(n)
+    return jnp.where(jnp.abs(length - n * first) < 1e-12 * length, length / n, w * (length / w.sum()))
 
 
 @dataclass(frozen=True, eq=False)
 class CapillaryLayout:
     """Topology and construction of the plasma around the cell; ``nodes(x)`` rebuilds the
-    plasma node positions from the current cell node positions in ``x`` (n_nodes, 2)."""
+    plasma node positions from the current cell node positions in ``x`` (n_nodes, 2).
 
-    wall: Callable  # R(z) (um), vectorised
+    ``wall`` must be written in jax.numpy (the rebuild is jit-compiled); ``plasma_nodes`` is the
+    same rebuild as a pure function of the wall and the segment ends, for batched transits."""
+
+    wall: Callable  # R(z) (um), vectorised, jax-traceable
     z0: float
     z1: float
     n: int
@@ -67,34 +78,34 @@ class CapillaryLayout:
         tr = _q9_params(np.linspace(0.0, 1.0, self.cap_edges + 1))
         return np.concatenate([0.5 * tr, 0.5 + 0.5 * self.tw[1:]])
 
-    def grids(self, chain: np.ndarray) -> list:
-        """The plasma blocks' node grids for a cell surface ``chain`` (8 n + 1, 2)."""
-        n, k, tw, wall = self.n, self.cap_edges, self.tw, self.wall
-        tr = _q9_params(np.linspace(0.0, 1.0, k + 1))
-        tz = _q9_params(np.linspace(0.0, 1.0, 4 * n - 2 * k + 1))
+    def grids(self, chain, wall=None, z0=None, z1=None) -> tuple[list, jax.Array]:
+        """The plasma blocks' node grids for a cell surface ``chain`` (8 n + 1, 2), and whether
+        the cell's box lies inside the segment (z0, z1) (default: the layout's wall and ends)."""
+        wall = self.wall if wall is None else wall
+        z0 = self.z0 if z0 is None else z0
+        z1 = self.z1 if z1 is None else z1
+        n, k, tw = self.n, self.cap_edges, jnp.asarray(self.tw)
+        tr = jnp.asarray(_q9_params(np.linspace(0.0, 1.0, k + 1)))
+        tz = jnp.asarray(_q9_params(np.linspace(0.0, 1.0, 4 * n - 2 * k + 1)))
+        chain = jnp.asarray(chain, float)
         rear, front = chain[0], chain[-1]
-        z_lo = rear[1] - self.margin * float(wall(rear[1]))
-        z_hi = front[1] + self.margin * float(wall(front[1]))
-        if not (self.z0 < z_lo and z_hi < self.z1):
-            raise ParameterError(f"the cell (z from {rear[1]:.4g} to {front[1]:.4g} um) is too close to the capillary "
-                                 f"ends z0 = {self.z0:g}, z1 = {self.z1:g} um")
+        z_lo = rear[1] - self.margin * wall(rear[1])
+        z_hi = front[1] + self.margin * wall(front[1])
+        inside = (z0 < z_lo) & (z_hi < z1)
 
         def line(p, q, t):
-            p, q = np.asarray(p, float), np.asarray(q, float)
-            out = p[None] + (q - p)[None] * t[:, None]
-            out[0], out[-1] = p, q
-            return out
+            p, q = jnp.asarray(p, float), jnp.asarray(q, float)
+            return (p[None] + (q - p)[None] * t[:, None]).at[0].set(p).at[-1].set(q)
 
         def along_wall(za, zb, t):
-            z = za + (zb - za) * t
-            z[0], z[-1] = za, zb
-            return np.stack([wall(z), z], axis=1)
+            z = (za + (zb - za) * t).at[0].set(za).at[-1].set(zb)
+            return jnp.stack([wall(z), z], axis=1)
 
         # polar caps of k edges; the side between them faces the wall
         arc_bottom, arc_right, arc_top = chain[: 2 * k + 1], chain[2 * k: 2 * (4 * n - k) + 1], chain[2 * (4 * n - k):][::-1]
         # beside the cell the wall nodes face the cell's (same z): thin films are not sheared
-        z_side = arc_right[:, 1].copy()
-        box_right = np.stack([wall(z_side), z_side], axis=1)
+        z_side = arc_right[:, 1]
+        box_right = jnp.stack([wall(z_side), z_side], axis=1)
         cross_low, cross_high = line(arc_right[0], box_right[0], tw), line(arc_right[-1], box_right[-1], tw)
         beside = _coons(cross_low, cross_high, arc_right, box_right, tw, tz)
         # below and above: the cap plus the crossing line on one side, a row across the capillary
@@ -102,42 +113,61 @@ class CapillaryLayout:
         tv = 1.0 - tw[::-1]
 
         def row(z, split):
-            R = float(wall(z))
-            t = np.concatenate([split * tr, split + (1.0 - split) * tw[1:]])
-            out = np.stack([R * t, np.full_like(t, z)], axis=1)
-            out[-1, 0] = R
-            return out
+            R = wall(z)
+            t = jnp.concatenate([split * tr, split + (1.0 - split) * tw[1:]])
+            return jnp.stack([R * t, jnp.full_like(t, z)], axis=1).at[-1, 0].set(R)
 
         split_lo = arc_right[0, 0] / box_right[0, 0]
         split_hi = arc_right[-1, 0] / box_right[-1, 0]
-        below = _coons(row(z_lo, split_lo), np.concatenate([arc_bottom, cross_low[1:]]),
-                       line(arc_bottom[0], (0.0, z_lo), tw)[::-1], along_wall(z_lo, z_side[0], tv), self._tu, tv)
-        above = _coons(np.concatenate([arc_top, cross_high[1:]]), row(z_hi, split_hi),
-                       line(arc_top[0], (0.0, z_hi), tw), along_wall(z_side[-1], z_hi, tw), self._tu, tw)
+        tu = jnp.asarray(self._tu)
+        below = _coons(row(z_lo, split_lo), jnp.concatenate([arc_bottom, cross_low[1:]]),
+                       line(arc_bottom[0], jnp.stack([0.0, z_lo]), tw)[::-1], along_wall(z_lo, z_side[0], tv), tu, tv)
+        above = _coons(jnp.concatenate([arc_top, cross_high[1:]]), row(z_hi, split_hi),
+                       line(arc_top[0], jnp.stack([0.0, z_hi]), tw), along_wall(z_side[-1], z_hi, tw), tu, tw)
         h = (z_hi - z_lo) / (4 * n - 2 * k)
-        up = z_lo - np.concatenate([[0.0], np.cumsum(_graded_from(z_lo - self.z0, self.n_up, h))])[::-1]
-        down = z_hi + np.concatenate([[0.0], np.cumsum(_graded_from(self.z1 - z_hi, self.n_down, h))])
-        up[0], down[-1] = self.z0, self.z1
-        tubes = [np.stack([row(z, split) for z in _q9_params(edges)], axis=1)
-                 for edges, split in ((up, split_lo), (down, split_hi))]
-        return [below, beside, above] + tubes
+        zero = jnp.zeros(1)
+        up = z_lo - jnp.concatenate([zero, jnp.cumsum(_graded_from(z_lo - z0, self.n_up, h))])[::-1]
+        down = z_hi + jnp.concatenate([zero, jnp.cumsum(_graded_from(z1 - z_hi, self.n_down, h))])
+        up, down = up.at[0].set(z0), down.at[-1].set(z1)
+        rows = jax.vmap(row, in_axes=(0, None))
+        tubes = [jnp.swapaxes(rows(_q9_params(edges), split), 0, 1) for edges, split in ((up, split_lo), (down, split_hi))]
+        return [below, beside, above] + tubes, inside
 
     def nodes(self, current: np.ndarray) -> np.ndarray:
         """Node positions with the plasma rebuilt around the cell nodes of ``current``."""
-        out = np.array(current, dtype=float)
-        for ids, grid in zip(self.parts, self.grids(out[self.surface])):
-            out[ids] = grid
-        return out
+        out, inside = self._rebuild(jnp.asarray(current, float))
+        if not bool(inside):
+            chain = np.asarray(current)[self.surface]
+            raise ParameterError(f"the cell (z from {chain[0, 1]:.4g} to {chain[-1, 1]:.4g} um) is too close to the "
+                                 f"capillary ends z0 = {self.z0:g}, z1 = {self.z1:g} um")
+        return np.asarray(out)
+
+    @functools.cached_property
+    def _rebuild(self):
+        return jax.jit(lambda current: plasma_nodes(self, current))
+
+
+def plasma_nodes(layout: CapillaryLayout, current, wall=None, z0=None, z1=None):
+    """(node positions with the plasma of ``layout`` rebuilt around the cell nodes of
+    ``current`` (n_nodes, 2), whether the cell's box lies inside the segment): pure and
+    jit-able; ``wall``, ``z0`` and ``z1`` may be traced (one topology, many geometries)."""
+    grids, inside = layout.grids(current[layout.surface], wall, z0, z1)
+    out = current
+    for ids, grid in zip(layout.parts, grids):
+        out = out.at[ids].set(grid)
+    return out, inside
 
 
 def capillary_with_cell(
     wall: Callable, z0: float, z1: float, cell_radius: float, cell_center: float, refinement: int = 3,
-    margin: float = 0.75, cap_edges: int | None = None,
+    margin: float = 0.75, cap_edges: int | None = None, tube_elements: tuple[int, int] | None = None,
 ) -> tuple[Mesh, CapillaryLayout]:
     """A capillary {0 <= r <= wall(z), z0 <= z <= z1} (um) holding a spherical cell of
     ``cell_radius`` centred on the axis at ``cell_center``: the mesh (cell elements first, see
     ``CapillaryLayout.n_cell_elements``) and its layout. Tags: "axis", "wall", "inlet",
-    "outlet"."""
+    "outlet". ``wall`` is written in jax.numpy. ``tube_elements``: the element rows upstream
+    and downstream of the cell's box (default: from the lengths; give them to build capillaries
+    of different lengths on one topology)."""
     check_positive("cell_radius", cell_radius, unit="um")
     refinement = check_integer("refinement", refinement, 1)
     n = 2 ** (refinement - 1)
@@ -157,9 +187,15 @@ def capillary_with_cell(
     h = (2 * a + 2 * margin * R_c) / (4 * n - 2 * cap_edges)
     n_up = max(1, math.ceil(math.log1p((zc - a - margin * R_c - z0) / h * 0.25) / math.log(1.25)))
     n_down = max(1, math.ceil(math.log1p((z1 - zc - a - margin * R_c) / h * 0.25) / math.log(1.25)))
+    if tube_elements is not None:
+        n_up, n_down = (check_integer(name, v, 1) for name, v in zip(("tube_elements[0]", "tube_elements[1]"), tube_elements))
     draft = CapillaryLayout(wall, float(z0), float(z1), n, tw, float(margin), n_up, n_down, chain, (), cell.n_elements,
                             cap_edges)
-    grids = draft.grids(cell_nodes[chain])
+    grids, fits = draft.grids(cell_nodes[chain])
+    if not bool(fits):
+        raise ParameterError(f"the cell (z from {zc - a:.4g} to {zc + a:.4g} um) is too close to the capillary ends "
+                             f"z0 = {z0:g}, z1 = {z1:g} um")
+    grids = [np.asarray(g) for g in grids]
     # number the nodes: the cell's first, then each block's new nodes (shared ones merged by position)
     key = lambda p: tuple(np.round(p / (1e-10 * R_c)).astype(np.int64))  # noqa: E731
     index = {key(p): i for i, p in enumerate(cell_nodes)}

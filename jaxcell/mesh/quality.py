@@ -1,9 +1,11 @@
-"""Q9 element quality: Jacobian determinants, Jacobian ratios and aspect ratios (numpy)."""
+"""Q9 element quality: Jacobian determinants, Jacobian ratios (also jit-able) and aspect ratios."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .._validate import check_integer
@@ -17,9 +19,15 @@ class MeshQualityError(ValueError):
 
 def _dets(mesh, points) -> np.ndarray:
     """det d(r, z)/d(xi, eta) (n_el, n_points) at reference ``points`` (n_points, 2), um^2."""
+    return _element_dets(np.asarray(mesh.nodes)[np.asarray(mesh.elements)], points)
+
+
+def _element_dets(x, points):
+    """det d(r, z)/d(xi, eta) (e, n_points) of elements at node positions ``x`` (e, 9, 2)
+    (numpy, or jax.numpy for a jax array)."""
+    xp = jnp if isinstance(x, jax.Array) else np
     _, dn = q9_shape(points)  # (q, 9, 2)
-    x = np.asarray(mesh.nodes)[np.asarray(mesh.elements)]  # (e, 9, 2)
-    jac = np.einsum("eka,qkb->eqab", x, dn)  # jac[..., a, b] = d x_a / d xi_b
+    jac = xp.einsum("eka,qkb->eqab", x, xp.asarray(dn))  # jac[..., a, b] = d x_a / d xi_b
     return jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
 
 
@@ -50,12 +58,17 @@ def jacobian_ratios(mesh) -> np.ndarray:
 
     1 for an affine element, <= 0 for an inverted or degenerate one (-1 when fully mirrored).
     """
-    d = np.concatenate([nodal_jacobians(mesh), element_jacobians(mesh, 3)], axis=1)
+    return element_jacobian_ratios(np.asarray(mesh.nodes)[np.asarray(mesh.elements)])
+
+
+def element_jacobian_ratios(x):
+    """``jacobian_ratios`` of elements at node positions ``x`` (e, 9, 2); jit-able for a jax array."""
+    xp = jnp if isinstance(x, jax.Array) else np
+    pts, _ = gauss_square(3)
+    d = xp.concatenate([_element_dets(x, Q9_REFERENCE_NODES), _element_dets(x, np.asarray(pts))], axis=1)
     dmin = d.min(axis=1)
-    dmax = np.abs(d).max(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(dmax > 0, dmin / np.where(dmax > 0, dmax, 1.0), 0.0)
-    return ratio
+    dmax = xp.abs(d).max(axis=1)
+    return xp.where(dmax > 0, dmin / xp.where(dmax > 0, dmax, 1.0), 0.0)
 
 
 def aspect_ratios(mesh) -> np.ndarray:

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable, final
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .._validate import ParameterError, check_integer, check_nonnegative, check_positive, check_range
@@ -237,30 +239,36 @@ def _geometric(n: int, ratio: float, fine_at_start: bool = True) -> np.ndarray:
     return t
 
 
-def _q9_params(t: np.ndarray) -> np.ndarray:
-    """Q9 node parameters (2n + 1,): element boundaries ``t`` with their midpoints in between."""
-    p = np.empty(2 * t.size - 1)
-    p[0::2] = t
-    p[1::2] = 0.5 * (t[:-1] + t[1:])
-    return p
+def _q9_params(t):
+    """Q9 node parameters (2n + 1,): element boundaries ``t`` with their midpoints in between
+    (numpy in, numpy out; a jax array in, a jax array out)."""
+    xp = _namespace(t)
+    mid = 0.5 * (t[:-1] + t[1:])
+    return xp.concatenate([xp.stack([t[:-1], mid], axis=1).reshape(-1), t[-1:]])
 
 
-def _coons(bottom, top, left, right, tu, tv) -> np.ndarray:
+def _coons(bottom, top, left, right, tu, tv):
     """Transfinite (Coons) grid (nu, nv, 2) from boundary node rows and parameters on [0, 1].
 
     ``bottom``/``top`` (nu, 2) at v = 0/1, ``left``/``right`` (nv, 2) at u = 0/1; the boundary
-    nodes of the result are exactly the given ones.
+    nodes of the result are exactly the given ones. numpy or jax arrays (then jit-able).
     """
     u = tu[:, None, None]
     v = tv[None, :, None]
     p = ((1 - v) * bottom[:, None] + v * top[:, None] + (1 - u) * left[None] + u * right[None]
          - ((1 - u) * (1 - v) * bottom[0] + u * (1 - v) * bottom[-1]
             + (1 - u) * v * top[0] + u * v * top[-1]))
-    p[0, :] = left
-    p[-1, :] = right
-    p[:, 0] = bottom
-    p[:, -1] = top
-    return p
+    if _namespace(p) is np:
+        p[0, :], p[-1, :], p[:, 0], p[:, -1] = left, right, bottom, top
+        return p
+    return p.at[0, :].set(left).at[-1, :].set(right).at[:, 0].set(bottom).at[:, -1].set(top)
+
+
+def _namespace(*arrays):
+    """jax.numpy when any of ``arrays`` is a jax array (or tracer), else numpy."""
+    if any(isinstance(a, jax.Array) for a in arrays):
+        return jnp
+    return np
 
 
 def _grid_elements(ids: np.ndarray) -> np.ndarray:

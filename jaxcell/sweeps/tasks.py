@@ -5,9 +5,9 @@ defaults).
 ``IndentationSweep`` is batched: one compiled program runs a whole chunk of cases under
 ``jax.vmap`` (material, cell radius and probe radius are inputs over one mesh topology, so a new
 geometry is not a recompilation), and a case whose solve fails is flagged by the solver's result
-code instead of stopping the chunk. ``TransitSweep`` runs one case at a time (its plasma mesh is
-rebuilt on the host every step and its march adapts per case), so it goes through the loop or
-Dask executors only.
+code instead of stopping the chunk. ``TransitSweep`` is batched too: a chunk of transits (G*, R*,
+a* varied over one mesh topology) is one vmapped march in which the plasma mesh is rebuilt in
+jax.numpy and each case adapts its own steps (``flow.transit.transit_batch``).
 """
 
 from __future__ import annotations
@@ -163,7 +163,7 @@ def _compiled(task, batched: bool):
     return _PROGRAMS[key]
 
 
-class TransitSweep(AbstractSweepTask):
+class TransitSweep(AbstractBatchedTask):
     """Transit of a Maxwell cell with cortical tension through the thesis constriction (Eq. 3.1),
     swept in the thesis's dimensionless groups: G_star = G / dp_eff, R_star = R_min / R_cell,
     a_star = a / R_cell, with dp_eff = dp - dp_crit held at ``dp_eff`` (Pa) and
@@ -192,19 +192,49 @@ class TransitSweep(AbstractSweepTask):
             out["target_displacement"] = self.target_displacement
         return out
 
-    def run_case(self, params: dict) -> dict:
-        from ..flow.transit import transit
-
-        full = self.full_case(params)
+    def _case(self, full: dict) -> dict:
+        """The per-case arguments of ``transit`` for a completed case."""
         Rc = self.cell_radius
         rmin = full["R_star"] * Rc
         dp_crit = 2.0 * self.tension * (1.0 / rmin - 1.0 / Rc)
-        res = transit(maxwell(full["G_star"] * self.dp_eff, self.mu), tension=self.tension,
-                      pressure_drop=self.dp_eff + dp_crit, capillary_radius=self.capillary_factor * Rc, min_radius=rmin,
-                      curvature_radius=full["a_star"] * Rc, cell_radius=Rc, delta=self.delta, refinement=self.refinement,
-                      viscosity=self.plasma_viscosity, target_displacement=self.target_displacement)
+        return dict(material=maxwell(full["G_star"] * self.dp_eff, self.mu), tension=self.tension,
+                    pressure_drop=self.dp_eff + dp_crit, min_radius=rmin, curvature_radius=full["a_star"] * Rc,
+                    delta=self.delta, viscosity=self.plasma_viscosity)
+
+    def _shared(self) -> dict:
+        return dict(capillary_radius=self.capillary_factor * self.cell_radius, cell_radius=self.cell_radius,
+                    refinement=self.refinement, target_displacement=self.target_displacement)
+
+    def _row(self, res, case: dict) -> dict:
+        return {"T_star": res.transit_time_s * self.dp_eff / self.mu, "transit_time_s": res.transit_time_s,
+                "dp_Pa": case["pressure_drop"], "min_gap_um": res.min_gap_um, "steps": int(len(res.times) - 1),
+                "volume_change": float(np.max(np.abs(res.volumes / res.volumes[0] - 1.0)))}
+
+    def run_case(self, params: dict) -> dict:
+        from ..flow.transit import transit
+
+        case = self._case(self.full_case(params))
+        res = transit(**case, **self._shared())
         if not res.completed:
             raise RuntimeError("the cell did not leave the constriction within the step limit")
-        return {"T_star": res.transit_time_s * self.dp_eff / self.mu, "transit_time_s": res.transit_time_s,
-                "dp_Pa": self.dp_eff + dp_crit, "min_gap_um": res.min_gap_um, "steps": int(len(res.times) - 1),
-                "volume_change": float(np.max(np.abs(res.volumes / res.volumes[0] - 1.0)))}
+        return self._row(res, case)
+
+    def run_batch(self, columns: dict):
+        """One vmapped, compiled march for the whole chunk (``flow.transit.transit_batch``)."""
+        from ..flow.transit import transit_batch
+
+        n = len(columns[self.axes[0]])
+        cases = [self._case({a: float(columns[a][i]) for a in self.axes}) for i in range(n)]
+        results = transit_batch(cases, **self._shared(), throw=False)
+        rows, ok, messages = [], np.zeros(n, bool), []
+        for i, (res, case) in enumerate(zip(results, cases)):
+            error = res.error
+            if error is None and not res.completed:
+                error = "the cell did not leave the constriction within the step limit"
+            ok[i] = error is None
+            messages.append(None if error is None else f"transit failed: {error}")
+            rows.append(self._row(res, case) if error is None else None)
+        return {"rows": rows}, ok, messages
+
+    def row_result(self, results: dict, i: int) -> dict:
+        return results["rows"][i]
