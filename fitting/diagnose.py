@@ -27,7 +27,7 @@ import jax
 import numpy as np
 
 from jaxcell import ParameterError
-from jaxcell.solvers.linear import xla_runtime_failure
+from jaxcell.solvers.linear import run_compiled
 
 from .data import ForceCurve
 from .checkpoint import CheckpointError, FitStore, code_version, decode_fit, encode_fit, fingerprint
@@ -212,13 +212,9 @@ class FinerMesh:
     def residuals(self, values: dict) -> np.ndarray:
         """(finer-mesh force - measured) / scale at ``values``, concatenated over the curves."""
         full = self.residual.full(values)
-        try:
-            return np.concatenate([(np.asarray(sim(full)) - np.asarray(c.force_pN)) / s
-                                   for sim, c, s in zip(self._simulators, self.curves, self.scales)])
-        except (jax.errors.JaxRuntimeError, ValueError) as exc:  # e.g. a singular matrix in the factorisation
-            if not xla_runtime_failure(exc):
-                raise
-            return np.full(sum(len(c) for c in self.curves), np.nan)
+        out, why = run_compiled(lambda: np.concatenate([(np.asarray(sim(full)) - np.asarray(c.force_pN)) / s
+                                                        for sim, c, s in zip(self._simulators, self.curves, self.scales)]))
+        return np.full(sum(len(c) for c in self.curves), np.nan) if why else out  # why: e.g. a singular matrix
 
     def correction(self, values: dict, finer: np.ndarray | None = None, coarse: np.ndarray | None = None) -> np.ndarray:
         """(finer - fit mesh) / scale at ``values``; ``finer`` and ``coarse``: the finer and the

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcell import ParameterError
-from jaxcell.solvers.linear import xla_failure_reason, xla_runtime_failure
+from jaxcell.solvers.linear import run_compiled
 
 
 def _dof(m: int, k: int) -> int:
@@ -327,15 +327,11 @@ def _evaluate(fj, theta):
     sparse factorisations (klujax, SuperLU) raise on a singular matrix instead of returning
     a result code; such a point is returned as non-finite residuals and Jacobian (their
     shapes from ``jax.eval_shape``), so that the fit treats it as a failed trial."""
-    try:
-        r, J = (np.asarray(a) for a in fj(theta))
-        return r, J, ""
-    except (jax.errors.JaxRuntimeError, ValueError) as exc:
-        if not xla_runtime_failure(exc):
-            raise
-        r_shape, J_shape = jax.eval_shape(fj, theta)
-        why = xla_failure_reason(exc)
-        return np.full(r_shape.shape, np.nan), np.full(J_shape.shape, np.nan), why
+    out, why = run_compiled(lambda: tuple(np.asarray(a) for a in fj(theta)))
+    if not why:
+        return (*out, "")
+    r_shape, J_shape = jax.eval_shape(fj, theta)
+    return np.full(r_shape.shape, np.nan), np.full(J_shape.shape, np.nan), why
 
 
 def _levenberg_marquardt(fj, theta, *, rtol, atol, max_steps, ftol=1e-10, progress=None):

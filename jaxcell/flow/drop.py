@@ -28,7 +28,7 @@ from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..fem.element import Q9_EDGES, q9_shape
 from ..fem.quadrature import gauss_square
-from ..solvers.linear import xla_failure_reason, xla_runtime_failure
+from ..solvers.linear import run_compiled
 from ..solvers.newton import RESULTS, Newton, SolverError, root_solve
 from .stokes import StokesProblem
 
@@ -172,13 +172,11 @@ def simulate_drop(
     for step in range(n_steps):
         system = DropStep(eqx.tree_at(lambda p: p.nodes, stokes, jnp.asarray(nodes)), jnp.asarray(iface, jnp.int32),
                           jnp.asarray(float(tension)), jnp.asarray(float(dt)), pattern, jnp.asarray(scale))
-        try:
-            x, code, iters, norm = _solve_step(system, x)
-            code = int(code)
-        except Exception as exc:  # a singular factorisation raises rather than returning a code
-            if not xla_runtime_failure(exc):
-                raise
-            raise SolverError(f"drop step {step} at t = {t:.4g} s: the linear solve failed ({xla_failure_reason(exc)})") from None
+        out, why = run_compiled(lambda: jax.tree.map(np.asarray, _solve_step(system, x)))
+        if why:
+            raise SolverError(f"drop step {step} at t = {t:.4g} s: the linear solve failed ({why})")
+        x, code, iters, norm = out
+        code = int(code)
         if code != RESULTS.successful._value:
             raise SolverError(f"drop step {step} at t = {t:.4g} s: {RESULTS._index_to_message[int(code)]} (residual {float(norm):.3g} pN "
                               f"after {int(iters)} iterations)")

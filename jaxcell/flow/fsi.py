@@ -25,7 +25,7 @@ import numpy as np
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..mesh.quality import element_jacobian_ratios
-from ..solvers.linear import xla_failure_reason, xla_runtime_failure
+from ..solvers.linear import run_compiled
 from ..solvers.newton import RESULTS, Newton, SolverError, root_solve
 from .drop import HarmonicExtension, checked_march, region_integral
 from .stokes import PLASMA_VISCOSITY, StokesProblem, edge_normal_flux, element_power
@@ -125,6 +125,12 @@ def _coupled_step(system: CellStep, x0):
     return x, code, iters, norm, system.updated_history(x)
 
 
+def _host_step(system: CellStep, x0):
+    """One coupled step, with the nodal velocities (n_nodes, 2) copied to the host (once per try)."""
+    x, code, iters, norm, history = _coupled_step(system, x0)
+    return x, int(code), int(iters), float(norm), history, np.asarray(x[: 2 * system.nodes.shape[0]]).reshape(-1, 2)
+
+
 class CellFlowHistory(eqx.Module):
     """Times (s), cell surface node positions (n_t, s, 2) um, cell volumes (um^3), the
     velocity of the cell's centroid (um/s) after each step, and the final node positions."""
@@ -221,14 +227,12 @@ def simulate_cell_in_flow(
             system = eqx.tree_at(lambda s: (s.nodes, s.history, s.dt), setup.system,
                                  (jnp.asarray(nodes), history, jnp.asarray(step_size)))
             jump = 0.0
-            try:
-                x_new, code, iters, norm, history_new = _coupled_step(system, x)
+            out, why = run_compiled(lambda: _host_step(system, x))
+            if why:  # a singular factorisation raises rather than returning a code: cut back
+                reason, iters, norm = f"the linear solve failed ({why})", 0, float("nan")
+            else:
+                x_new, code, iters, norm, history_new, v = out
                 reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
-                v = np.asarray(x_new[: 2 * mesh.n_nodes]).reshape(-1, 2)  # one copy off the device per try
-            except Exception as exc:  # a singular factorisation raises rather than returning a code: cut back
-                if not xla_runtime_failure(exc):
-                    raise
-                reason, iters, norm = f"the linear solve failed ({xla_failure_reason(exc)})", 0, float("nan")
             if reason is None and target_displacement is not None:
                 # An implicit step sees the obstacle only at its end: a step far beyond the target
                 # can carry the cell past a throat it could not squeeze through. Retry it shorter.

@@ -24,6 +24,19 @@ def xla_failure_reason(exc: BaseException) -> str:
     return lines[-1] if lines else type(exc).__name__
 
 
+def run_compiled(fn):
+    """``(fn(), "")``, or ``(None, why)`` when XLA's run of the compiled work in ``fn`` failed
+    (``xla_runtime_failure``; the sparse factorisations raise on a singular matrix rather than
+    returning a result code). Other errors propagate. ``fn`` should bring its results to the
+    host (``np.asarray``), so that a failure of the asynchronous dispatch surfaces inside it."""
+    try:
+        return fn(), ""
+    except Exception as exc:
+        if not xla_runtime_failure(exc):
+            raise
+        return None, xla_failure_reason(exc)
+
+
 class AbstractLinearSolver(eqx.Module):
     """Solves A x = b for A given by the values of a ``SparsityPattern``."""
 
