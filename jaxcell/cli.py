@@ -655,7 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("task", choices=("indentation", "transit"), help="what each case runs")
     swp.add_argument("--store", required=True, help="SQLite results file; an interrupted sweep resumes from it")
     swp.add_argument("--executor", choices=("vmap", "loop", "dask"), default=None,
-                     help="vmap: chunks as one batched program (indentation); loop: one by one; dask: a dask.distributed cluster "
+                     help="vmap: chunks as one batched, compiled program; loop: one by one; dask: a dask.distributed cluster "
                           "(default vmap for indentation, loop for transit)")
     swp.add_argument("--chunk-size", type=_positive_int("chunk size"), default=8, help="cases per vmapped chunk (default 8)")
     swp.add_argument("--scheduler", default=None, help="dask scheduler address (default: a LocalCluster)")

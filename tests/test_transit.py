@@ -196,3 +196,41 @@ def test_a_batch_of_transits_checks_its_cases_and_raises_on_a_failed_one():
         transit_batch([], **common)
     with pytest.raises(SolverError, match=r"case 0: coupled step \d+ at t = .*degenerated: element \d+"):
         transit_batch([case], **common)
+
+
+_SHARDED_TRANSITS = r"""
+import jax
+jax.config.update("jax_enable_x64", True)
+from jaxcell._config import enable_compilation_cache
+enable_compilation_cache()
+import jaxcell.flow.transit as tr
+from jaxcell.materials import maxwell
+
+seen = []
+march = tr._batched_march
+def spy(*args):
+    out = march(*args)
+    seen.append(len(out.times.sharding.device_set))
+    return out
+tr._batched_march = spy
+common = dict(capillary_radius=1.5, cell_radius=1.0, refinement=1, target_displacement=0.1)
+cases = [dict(material=maxwell(100.0, 10.0), tension=1.0, pressure_drop=1.0 + 0.5 * i, min_radius=0.75,
+              curvature_radius=3.0, delta=0.05) for i in range(2)]
+batch = [r.transit_time_s for r in tr.transit_batch(cases, **common)]
+loop = [tr.transit(**c, **common).transit_time_s for c in cases]
+assert len(jax.local_devices()) == 2 and seen == [2], seen
+assert all(abs(b / l - 1.0) < 1e-9 for b, l in zip(batch, loop)), (batch, loop)
+print("ok")
+"""
+
+
+def test_a_batch_of_transits_is_sharded_over_several_local_devices():
+    """Two transits on two (forced) host devices: the march's record lies on both, and the
+    transit times are the host march's to 1e-9 relative."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _SHARDED_TRANSITS], capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]

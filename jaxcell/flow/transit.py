@@ -172,7 +172,10 @@ def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinem
     """Transits of several ``cases`` (dicts of ``PER_CASE`` arguments of ``transit``) run as
     one vmapped, jit-compiled march over one mesh topology: the plasma mesh is rebuilt around
     each cell in jax.numpy, and each case adapts its own steps (the batch runs until its
-    slowest case is done). The same steps and numbers as ``transit``, case by case.
+    slowest case is done). The same steps and numbers as ``transit``, case by case (to
+    rounding, unless rounding decides a step: a Newton solve that ends at its iteration limit
+    in one march and converges in the other takes them on different steps). With several local
+    devices and a multiple of their number of cases, the case axis is sharded across them.
 
     A failed case (solver, mesh degeneration) raises ``SolverError`` with ``throw=True``;
     with ``throw=False`` its result carries ``error`` (the message) and the steps before it."""
@@ -211,6 +214,15 @@ def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinem
     axes = eqx.tree_at(shared_fields, jax.tree.map(lambda _: 0, stacked), (None,) * 8)
     geometry = dict(z0=jnp.asarray([b.layout.z0 for b in built]), z1=jnp.asarray([b.layout.z1 for b in built]),
                     step=jnp.asarray([b.step for b in built]))
+    devices = jax.local_devices()
+    if len(devices) > 1 and len(built) % len(devices) == 0:  # the case axis across the local devices
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        sharding = NamedSharding(Mesh(np.asarray(devices), ("case",)), PartitionSpec("case"))
+        per_case = lambda s: (s.nodes, s.reference, s.viscosity, s.material, s.history, s.tension,  # noqa: E731
+                              s.end_pressure, s.dt, s.force_scale, s.obstacle, s.contact_stiffness, s.contact_weights)
+        stacked = eqx.tree_at(per_case, stacked, jax.device_put(per_case(stacked), sharding))
+        geometry = jax.device_put(geometry, sharding)
     record = _batched_march(stacked, geometry, layout, elements, setups[0].cell_nodes, setups[0].surface_nodes,
                             axes, max_steps)
     record = jax.tree.map(np.asarray, record)
