@@ -476,11 +476,11 @@ def _cmd_transit(args) -> int:
 
     for option in ("out", "plot", "snapshots", "animate"):  # fail now, not after the whole transit
         _check_output(f"--{option}", getattr(args, option))
-    bar = progress_bar(unit="step", desc="transit")
+    bar = progress_bar(unit="step", desc="transit") if args.march == "host" else None
     try:
         res = transit(material, tension=args.gamma, pressure_drop=args.dp, capillary_radius=capillary, min_radius=args.rmin,
                       curvature_radius=args.a, cell_radius=args.cell_radius, delta=args.delta, refinement=args.refinement,
-                      max_steps=args.max_steps, target_displacement=args.step, progress=bar)
+                      max_steps=args.max_steps, target_displacement=args.step, progress=bar, march=args.march)
     finally:
         if bar is not None:
             bar.close()
@@ -644,6 +644,9 @@ def build_parser() -> argparse.ArgumentParser:
     tra.add_argument("--refinement", type=_positive_int("refinement"), default=2, help="mesh refinement level (default 2)")
     tra.add_argument("--max-steps", type=_positive_int("max steps"), default=5000, help="step limit (default 5000)")
     tra.add_argument("--step", type=_positive("step"), default=None, help="target cell displacement per step, um (default cell radius / 40)")
+    tra.add_argument("--march", choices=("host", "compiled"), default="host",
+                     help="host: a compiled step at a time, with a progress bar (default); compiled: the whole march as one "
+                          "compiled loop, the same steps, faster, no progress bar")
     tra.add_argument("--json", action="store_true", help="print one JSON object (transit_time_s, T_star, G_star, R_star, a_star, dp_eff_Pa, ...)")
     tra.add_argument("--out", help="write the edges' positions and the tip velocity as CSV (atomically)")
     tra.add_argument("--plot", help="draw the edges' positions against time into this PNG file (needs matplotlib)")

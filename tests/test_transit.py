@@ -140,6 +140,9 @@ def test_transit_inputs_are_checked():
     with pytest.raises(ParameterError, match="capillary_radius"):
         transit(maxwell(100.0, 10.0), tension=1.0, pressure_drop=1.0, capillary_radius=1.0, min_radius=1.2,
                 curvature_radius=5.0, cell_radius=0.5)
+    with pytest.raises(ParameterError, match="march = 'gpu'"):
+        transit(maxwell(100.0, 10.0), tension=1.0, pressure_drop=1.0, capillary_radius=1.0, min_radius=0.5,
+                curvature_radius=5.0, cell_radius=0.5, march="gpu")
 
 
 def test_the_transit_command_prints_one_json_object_and_rejects_bad_input(capsys, tmp_path):
@@ -162,6 +165,13 @@ def test_the_transit_command_prints_one_json_object_and_rejects_bad_input(capsys
         assert key in out
     assert out["T_star"] == pytest.approx(out["transit_time_s"] * out["dp_eff_Pa"] / 1000.0, rel=1e-12)
     assert out["R_star"] == pytest.approx(0.8 / 0.3) and out["a_star"] == pytest.approx(20 / 0.3)
+    # the whole march as one compiled loop: the same steps and transit time
+    rc = main(["transit", "--G", "1000", "--mu", "1000", "--gamma", "1", "--dp", "1", "--rmin", "0.8", "--a", "20",
+               "--cell-radius", "0.3", "--capillary-radius", "1", "--delta", "0", "--refinement", "1", "--step", "0.06",
+               "--json", "--march", "compiled"])
+    compiled = json.loads(capsys.readouterr().out)
+    assert rc == 0 and compiled["steps"] == out["steps"]
+    assert compiled["transit_time_s"] == pytest.approx(out["transit_time_s"], rel=1e-9)
     rc = main(["transit", "--snapshots", str(tmp_path / "missing" / "s.png")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--snapshots" in err[0] and "does not exist" in err[0]

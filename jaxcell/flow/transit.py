@@ -133,6 +133,7 @@ def transit(
     start_gap: float | None = None,
     upstream: float | None = None, downstream: float | None = None, refinement: int = 3,
     target_displacement: float | None = None, dt: float | None = None, max_steps: int = 5000, progress=None,
+    march: str = "host",
 ) -> TransitResult:
     """Transit of a spherical cell (``material``, cortical ``tension`` pN/um, radius um)
     through the constriction R(z) = (R_min + a) - sqrt(a^2 - z^2) of a capillary, driven by
@@ -141,7 +142,20 @@ def transit(
     ``start_gap`` (default half a cell radius) upstream of the constriction inlet; the segment
     extends ``upstream`` and ``downstream`` (default 4 capillary radii beyond the cell's
     start and the constriction's outlet plus a cell diameter). Steps adapt so that the cell
-    moves about ``target_displacement`` um per step (default a fortieth of its radius)."""
+    moves about ``target_displacement`` um per step (default a fortieth of its radius).
+
+    march: "host" (each step compiled, the plasma mesh rebuilt between them; reports
+    ``progress(step, max_steps)`` and cuts back a step whose sparse factorisation raises) or
+    "compiled" (the whole march one compiled loop, ``transit_batch`` of this one case: faster,
+    the same steps; no progress reports)."""
+    if march not in ("host", "compiled"):
+        raise ParameterError(f"march = {march!r} must be 'host' or 'compiled'")
+    if march == "compiled":
+        return transit_batch([dict(material=material, tension=tension, pressure_drop=pressure_drop, min_radius=min_radius,
+                                   curvature_radius=curvature_radius, viscosity=viscosity, delta=delta, start_gap=start_gap)],
+                             capillary_radius=capillary_radius, cell_radius=cell_radius, refinement=refinement,
+                             target_displacement=target_displacement, dt=dt, max_steps=max_steps, upstream=upstream,
+                             downstream=downstream)[0]
     case = _prepare(material, tension=tension, pressure_drop=pressure_drop, capillary_radius=capillary_radius,
                     min_radius=min_radius, curvature_radius=curvature_radius, cell_radius=cell_radius,
                     viscosity=viscosity, delta=delta, start_gap=start_gap, upstream=upstream, downstream=downstream,
@@ -167,8 +181,8 @@ PER_CASE = ("material", "tension", "pressure_drop", "min_radius", "curvature_rad
 
 
 def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinement: int = 3,
-                  target_displacement: float | None = None, max_steps: int = 5000, upstream: float | None = None,
-                  downstream: float | None = None, throw: bool = True) -> list[TransitResult]:
+                  target_displacement: float | None = None, dt: float | None = None, max_steps: int = 5000,
+                  upstream: float | None = None, downstream: float | None = None, throw: bool = True) -> list[TransitResult]:
     """Transits of several ``cases`` (dicts of ``PER_CASE`` arguments of ``transit``) run as
     one vmapped, jit-compiled march over one mesh topology: the plasma mesh is rebuilt around
     each cell in jax.numpy, and each case adapts its own steps (the batch runs until its
@@ -192,7 +206,7 @@ def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinem
             raise ParameterError(f"transit_batch: case {i} lacks {missing[0]!r}")
     max_steps = check_integer("max_steps", max_steps, 1)
     shared = dict(capillary_radius=capillary_radius, cell_radius=cell_radius, refinement=refinement,
-                  target_displacement=target_displacement, upstream=upstream, downstream=downstream, dt=None)
+                  target_displacement=target_displacement, upstream=upstream, downstream=downstream, dt=dt)
     full = [dict(dict(viscosity=PLASMA_VISCOSITY, delta=0.1, start_gap=None), **c) for c in cases]
     drafts = [_prepare(**shared, **c) for c in full]
     # one topology: as many element rows up- and downstream as the longest segment needs
