@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._validate import check_integer
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..mesh.quality import element_jacobian_ratios
@@ -209,10 +210,10 @@ def simulate_cell_in_flow(
     is halved; after ``max_cutbacks`` retries the error says where and why.
     obstacle: a rigid surface the cell's surface nodes may not cross (frictionless penalty
     contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``)."""
-    inside, _, n_steps = checked_march(mesh, inside, viscosity, tension, dt, n_steps)
     setup = coupled_setup(mesh, inside, material, tension=tension, dt=dt, end_pressures=end_pressures,
                           viscosity=viscosity, obstacle=obstacle, penalty_factor=penalty_factor,
-                          contact_smoothing=contact_smoothing)
+                          contact_smoothing=contact_smoothing)  # checks the inputs but n_steps
+    inside, n_steps = np.asarray(inside, dtype=bool), check_integer("n_steps", n_steps, 1)
     elements = np.asarray(mesh.elements, dtype=np.int64)
     cell_nodes, history = np.asarray(setup.cell_nodes), setup.system.history
     if mesh_motion is None:

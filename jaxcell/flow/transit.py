@@ -71,8 +71,7 @@ class _Case(eqx.Module):
     layout: object
     inside: np.ndarray
     step: float  # target displacement per step, um
-    dt0: float  # first step, s
-    setup_args: dict
+    setup_args: dict  # keyword arguments of ``fsi.coupled_setup`` besides mesh, inside and material
 
 
 def _prepare(material, *, tension, pressure_drop, capillary_radius, min_radius, curvature_radius, cell_radius,
@@ -99,7 +98,7 @@ def _prepare(material, *, tension, pressure_drop, capillary_radius, min_radius, 
     dt0 = step / (2.0 * u_mean) if dt is None else float(check_positive("dt", dt, unit="s"))
     setup_args = dict(tension=tension, dt=dt0, end_pressures={"inlet": dp, "outlet": 0.0}, viscosity=viscosity,
                       obstacle=surface)
-    return _Case(surface, mesh, layout, inside, step, dt0, setup_args)
+    return _Case(surface, mesh, layout, inside, step, setup_args)
 
 
 def _result(case: _Case, times, shapes, volumes, error=None) -> TransitResult:
@@ -170,9 +169,8 @@ def transit(
     def stop(t, x):
         return float(np.min(x[layout.surface, 1])) > l
 
-    args = dict(case.setup_args)
     h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
-                              target_displacement=case.step, progress=progress, **args)
+                              target_displacement=case.step, progress=progress, **case.setup_args)
     return _result(case, h.times, h.surface, h.volumes)
 
 
@@ -211,7 +209,8 @@ def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinem
     drafts = [_prepare(**shared, **c) for c in full]
     # one topology: as many element rows up- and downstream as the longest segment needs
     rows = (max(d.layout.n_up for d in drafts), max(d.layout.n_down for d in drafts))
-    built = [_prepare(**shared, **c, tube_elements=rows) for c in full]
+    built = [d if (d.layout.n_up, d.layout.n_down) == rows else _prepare(**shared, **c, tube_elements=rows)
+             for d, c in zip(drafts, full)]
     first = built[0]
     for i, b in enumerate(built[1:], 1):
         same = (np.array_equal(b.mesh.elements, first.mesh.elements) and np.array_equal(b.layout.tw, first.layout.tw)
@@ -254,22 +253,15 @@ def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinem
 
 
 def _batched_march(stacked, geometry, layout, elements, cell_nodes, surface_nodes, axes, max_steps):
-    key = (id(layout), max_steps, jax.tree.structure(stacked))
-    fn = _BATCHED.get(key)
-    if fn is None:
-        def one(system, geo):
-            wall = system.obstacle.wall_radius
-            l = system.obstacle.half_length
-            setup = CoupledSetup(system, cell_nodes, surface_nodes)
-            return march_in_flow(
-                setup, elements, n_steps=max_steps, target_displacement=geo["step"],
-                mesh_motion=lambda x: plasma_nodes(layout, x, wall, geo["z0"], geo["z1"]),
-                stop=lambda x: jnp.min(x[layout.surface, 1]) > l)
+    """The vmapped march of the stacked cases. Compiled per call: the layout (and so the program)
+    is new each time; the persistent compilation cache serves a repeated topology."""
+    def one(system, geo):
+        wall = system.obstacle.wall_radius
+        l = system.obstacle.half_length
+        setup = CoupledSetup(system, cell_nodes, surface_nodes)
+        return march_in_flow(
+            setup, elements, n_steps=max_steps, target_displacement=geo["step"],
+            mesh_motion=lambda x: plasma_nodes(layout, x, wall, geo["z0"], geo["z1"]),
+            stop=lambda x: jnp.min(x[layout.surface, 1]) > l)
 
-        fn = eqx.filter_jit(eqx.filter_vmap(one, in_axes=(axes, 0)))
-        _BATCHED.clear()  # one compiled program at a time (it holds the mesh)
-        _BATCHED[key] = fn
-    return fn(stacked, geometry)
-
-
-_BATCHED: dict = {}
+    return eqx.filter_jit(eqx.filter_vmap(one, in_axes=(axes, 0)))(stacked, geometry)
