@@ -4,6 +4,7 @@
     python benchmarks/studies/recovery.py table-iv       # Table IV's other two activation levels
     python benchmarks/studies/recovery.py coverage       # the seeds' acceptance counts from the stored fits
     python benchmarks/studies/recovery.py refit [SEED ...]  # are stored fits optima? refit from them and from the truth
+    python benchmarks/studies/recovery.py linear         # the stored fits against the linearised estimator
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -171,6 +172,57 @@ def refit(seed_list, G=185.0, mu=31.0, tol=1e-9):
                               "ci95": res.ci95, "rmse_pN": res.rmse, "message": res.message}), flush=True)
 
 
+def linear(G=185.0, mu=31.0):
+    """The stored seed fits against the linearised least-squares estimator of the same noise
+    draws: the Jacobian J (log G, log mu) of the fit mesh's force at the noise-free fit (the
+    bias point of ``recovery_bias.json``), each seed's estimate (J^T J)^-1 J^T (data - force),
+    and the acceptance counts of intervals with the noise level known (sigma = 1% of the peak)
+    beside those of the stored intervals (Student-t factor, noise from each fit's residuals).
+    For these draws the known-sigma intervals centred on the bias point are exact, so their
+    counts say what the draws allow; the differences from the stored counts say what the mesh
+    bias and the noise estimate from each fit's residuals cost. Saved to ``recovery_linear.json``."""
+    import jax
+    import jax.numpy as jnp
+
+    records = _load(os.path.join(HERE, "results", "recovery_seeds.json"))
+    bias = _load(os.path.join(HERE, "results", "recovery_bias.json"))["values"]
+    truth, curve = truth_curve(G, mu), _cycle()
+    simulate = FIT_MODEL.simulator(curve, bias)
+
+    def force(theta):
+        return simulate({**bias, "G": bias["G"] * jnp.exp(theta[0]), "mu": bias["mu"] * jnp.exp(theta[1])})
+
+    columns = [jax.jvp(force, (jnp.zeros(2),), (jnp.eye(2)[i],)) for i in range(2)]
+    f0 = np.asarray(columns[0][0])
+    J = np.stack([np.asarray(c[1]) for c in columns], axis=1)
+    sigma = NOISE * float(truth.max())
+    cov = sigma**2 * np.linalg.inv(J.T @ J)
+    sd = np.sqrt(np.diag(cov))
+    solve = np.linalg.solve(J.T @ J, J.T)
+    log_bias = np.log([bias["G"] / G, bias["mu"] / mu])
+    z_q = 1.959963984540054
+    rows = []
+    for r in records:
+        lin = solve @ (_noisy(truth, curve, r["seed"]).force_pN - f0)  # log offsets from the bias point
+        fit = np.log([r["values"]["G"] / bias["G"], r["values"]["mu"] / bias["mu"]])
+        rows.append({"seed": r["seed"], "linear_z": (lin / sd).tolist(), "fit_z": (fit / sd).tolist(),
+                     "known_sigma_covers_bias_point": bool(np.all(np.abs(lin / sd) <= z_q)),
+                     "known_sigma_covers_truth": bool(np.all(np.abs((lin + log_bias) / sd) <= z_q)),
+                     "stored_covers_truth": bool(all(_covers(r, {"G": G, "mu": mu}, t_quantile_95(POINTS - 2)).values()))})
+    z = np.array([row["linear_z"] for row in rows])
+    out = {"sigma_pN": sigma, "sd_log": sd.tolist(), "corr": float(cov[0, 1] / (sd[0] * sd[1])),
+           "model_error_rms_pN": float(np.sqrt(np.mean((truth - f0) ** 2))),
+           "bias_in_sd": (log_bias / sd).tolist(),
+           "max_fit_minus_linear_sd": float(np.max(np.abs(np.array([row["fit_z"] for row in rows]) - z))),
+           "linear_z_spread": z.std(axis=0, ddof=1).tolist(), "seeds": rows}
+    for name, sl in (("first_20", slice(0, 20)), ("all", slice(None))):
+        out[name] = {k: sum(row[k] for row in rows[sl]) for k in
+                     ("known_sigma_covers_bias_point", "known_sigma_covers_truth", "stored_covers_truth")}
+        out[name]["seeds"] = len(rows[sl])
+    _save(os.path.join(HERE, "results", "recovery_linear.json"), out)
+    print(json.dumps({k: v for k, v in out.items() if k != "seeds"}, indent=1), flush=True)
+
+
 def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
     """Cases 2 and 3 of Table IV (case 1 is the seeds study): the whole cycle with G and mu free
     and the downstroke with tau held, from finer-mesh data; ``downstroke_free`` adds the
@@ -221,5 +273,7 @@ if __name__ == "__main__":
         print(json.dumps(coverage(_load(os.path.join(HERE, "results", "recovery_seeds.json"))), indent=1))
     elif what == "refit":
         refit([int(a) for a in sys.argv[2:]] or [0, 10])
+    elif what == "linear":
+        linear()
     else:
-        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage or refit")
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit or linear")
