@@ -64,3 +64,10 @@ def check_integer(name, value, low, high=None):
         rng = f"[{low}, {high}]" if high is not None else f">= {low}"
         raise ParameterError(f"{name} = {value} is outside the valid range {rng}")
     return int(value)
+
+
+def check_choice(name, value, choices):
+    """Raise ``ParameterError`` unless ``value`` is one of ``choices``."""
+    if value not in tuple(choices):
+        raise ParameterError(f"{name} = {value!r} must be one of {', '.join(repr(c) for c in choices)}")
+    return value

@@ -97,6 +97,10 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _tension_law(args) -> str:
+    return args.tension_law.replace("-", "_")
+
+
 def _material_from_args(args):
     from .materials import maxwell, newtonian, standard_solid
 
@@ -119,6 +123,7 @@ def _cmd_aspirate(args) -> int:
     setup = aspiration_problem(
         _material_from_args(args),
         tension=args.gamma,
+        tension_law=_tension_law(args),
         cell_radius=args.cell_radius,
         pipette_radius=args.pipette_radius,
         wall_thickness=args.wall_thickness,
@@ -184,7 +189,8 @@ def _cmd_indent(args) -> int:
     else:
         probe = Cone(np.deg2rad(args.half_angle), 0.0)
     setup = indentation_problem(
-        _material_from_args(args), tension=args.gamma, cell_radius=args.cell_radius, probe=probe, refinement=args.refinement
+        _material_from_args(args), tension=args.gamma, cell_radius=args.cell_radius, probe=probe, refinement=args.refinement,
+        tension_law=_tension_law(args),
     )
     if args.hold:
         program = hold_program(args.depth, args.speed, args.hold)
@@ -430,6 +436,9 @@ def _add_material_arguments(parser) -> None:
     parser.add_argument("--mu", type=_positive("mu"), default=15.0, help="viscosity, Pa s (default 15)")
     parser.add_argument("--gamma", type=_nonnegative("gamma"), default=31.0, help="cortical tension, pN/um (default 31)")
     parser.add_argument("--small-strain", action="store_true", help="small-strain (Green-Lagrange) variant, as in Dong's model")
+    parser.add_argument("--tension-law", choices=("isotropic", "initial-stress"), default="isotropic",
+                        help="isotropic: the tension gamma in every direction (default); initial-stress: a constant "
+                             "second Piola-Kirchhoff stress in a membrane, as the thesis's ADINA shell")
 
 
 def _add_run_arguments(parser, *, refinement, json_help, out_help) -> None:
@@ -480,7 +489,8 @@ def _cmd_transit(args) -> int:
     try:
         res = transit(material, tension=args.gamma, pressure_drop=args.dp, capillary_radius=capillary, min_radius=args.rmin,
                       curvature_radius=args.a, cell_radius=args.cell_radius, delta=args.delta, refinement=args.refinement,
-                      max_steps=args.max_steps, target_displacement=args.step, progress=bar, march=args.march)
+                      max_steps=args.max_steps, target_displacement=args.step, progress=bar, march=args.march,
+                      tension_law=_tension_law(args))
     finally:
         if bar is not None:
             bar.close()
@@ -510,7 +520,7 @@ def _cmd_transit(args) -> int:
         if args.animate:
             transit_animation(args.animate, res, wall)
     summary = {
-        "problem": "transit", "model": args.model, "completed": bool(res.completed),
+        "problem": "transit", "model": args.model, "tension_law": _tension_law(args), "completed": bool(res.completed),
         "transit_time_s": res.transit_time_s if res.completed else None,
         "T_star": res.transit_time_s * dp_eff / args.mu if res.completed else None,
         "G_star": args.G / dp_eff if dp_eff > 0 else None, "R_star": args.rmin / args.cell_radius,

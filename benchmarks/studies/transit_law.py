@@ -3,6 +3,7 @@
     python benchmarks/studies/transit_law.py [--quick]
     python benchmarks/studies/transit_law.py --film        # the plasma-film sensitivity study
     python benchmarks/studies/transit_law.py --film-free   # Eq. 6.10 refitted with the plasma 10x less viscous
+    python benchmarks/studies/transit_law.py --initial-stress  # Eq. 6.10 refitted with the thesis's tension law
 
 Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
 and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
@@ -72,10 +73,10 @@ def film_study():
     print(json.dumps(out, indent=1))
 
 
-def film_free_law():
-    """Eq. 6.10 refitted with the plasma ten times less viscous (the film's drag a tenth)."""
-    task = TransitSweep(plasma_viscosity=1e-4)
-    path = os.path.join(HERE, "results", "transit_law_plasma_1e-4.sqlite")
+def refit_law(task: TransitSweep, name: str):
+    """Eq. 6.10 refitted from the G* 100 cases of ``task`` (a variant of the study's), into
+    ``results/transit_law_<name>.{sqlite,json}``."""
+    path = os.path.join(HERE, "results", f"transit_law_{name}.sqlite")
     run_sweep(task, cases(quick=True), path, executor=Loop(), progress=True)
     with ResultsStore(path, task.describe()) as store:
         law = [r for r in store.rows() if r["status"] == "done"]
@@ -85,7 +86,7 @@ def film_free_law():
     from jaxcell._atomic import write_text_atomic as _write_atomic
 
     out = {"cases": law, "fit": fit, "relative_to_thesis": {k: fit[k] / v for k, v in THESIS_LAW.items()}}
-    _write_atomic(os.path.join(HERE, "results", "transit_law_plasma_1e-4.json"), json.dumps(out, indent=1) + "\n")
+    _write_atomic(os.path.join(HERE, "results", f"transit_law_{name}.json"), json.dumps(out, indent=1) + "\n")
     print(json.dumps({k: fit[k] for k in ("coefficient", "a_exponent", "R_exponent", "ci95")}))
 
 
@@ -93,8 +94,10 @@ def main(argv):
     enable_compilation_cache()
     if "--film" in argv:
         return film_study()
-    if "--film-free" in argv:
-        return film_free_law()
+    if "--film-free" in argv:  # the plasma ten times less viscous: the film's drag a tenth
+        return refit_law(TransitSweep(plasma_viscosity=1e-4), "plasma_1e-4")
+    if "--initial-stress" in argv:  # the tension as a constant 2nd Piola-Kirchhoff stress (the thesis's shell)
+        return refit_law(TransitSweep(tension_law="initial_stress"), "initial_stress")
     task = TransitSweep()
     summary = run_sweep(task, cases("--quick" in argv), STORE, executor=Loop(), progress=True)
     print(summary, file=sys.stderr)

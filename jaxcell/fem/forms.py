@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from ..materials.tensor import det2, det3, inv2
 from .element import Q9P1, lagrange_1d
-from .kinematics import deformation_gradient, ring_measure
+from .kinematics import deformation_gradient, hoop_stretch, ring_measure
 from .quadrature import gauss_legendre
 
 ELEMENT = Q9P1.make()
@@ -115,6 +115,43 @@ def edge_area(x_b):
     tangent = dN @ x_b
     length = jnp.sqrt(jnp.sum(tangent * tangent, axis=-1))
     return jnp.sum(jnp.asarray(ELEMENT.edge_weights) * ring_measure(N @ x_b[:, 0]) * length)
+
+
+#: how a constant cortical tension gamma acts on the surface (``edge_tension_energy``)
+TENSION_LAWS = ("isotropic", "initial_stress")
+
+
+def edge_initial_stress_work(x_b, X_b):
+    """The energy (um^2 per unit stress resultant, i.e. pJ per pN/um) of a constant in-plane
+    second Piola-Kirchhoff stress resultant of 1 pN/um on one 3-node edge, current ``x_b`` and
+    reference ``X_b`` (3, 2): the integral of (lambda_m^2 + lambda_h^2) / 2 over the reference
+    area, with lambda_m the meridional stretch and lambda_h the hoop stretch.
+
+    This is a total-Lagrangian membrane carrying a fixed initial stress (the thesis's tension,
+    sec. 4.3.2: an initial stress in an axisymmetric shell). Under equibiaxial stretch it is the
+    current area, so it acts as a tension gamma on a uniformly dilated sphere; otherwise its
+    meridional and hoop tensions (per current length) are gamma lambda_m / lambda_h and
+    gamma lambda_h / lambda_m, so a cell drawn out into a tube is pulled back along its length.
+    """
+    N = jnp.asarray(ELEMENT.edge_N)
+    dN = jnp.asarray(ELEMENT.edge_dN)
+    t, T = dN @ x_b, dN @ X_b
+    ref_length2 = jnp.sum(T * T, axis=-1)
+    meridional2 = jnp.sum(t * t, axis=-1) / ref_length2
+    hoop2 = hoop_stretch(N @ x_b[:, 0], N @ X_b[:, 0]) ** 2  # the edge's Gauss points lie off the axis
+    dA0 = jnp.asarray(ELEMENT.edge_weights) * ring_measure(N @ X_b[:, 0]) * jnp.sqrt(ref_length2)
+    return jnp.sum(0.5 * (meridional2 + hoop2) * dA0)
+
+
+def edge_tension_energy(x_b, X_b, tension, law: str = "isotropic"):
+    """Energy (pJ) of a constant cortical tension (pN/um) on one edge: ``"isotropic"``, tension
+    times the current area (the same tension in every direction, whatever the deformation), or
+    ``"initial_stress"``, tension times ``edge_initial_stress_work`` (law is static)."""
+    if law == "isotropic":
+        return tension * edge_area(x_b)
+    if law == "initial_stress":
+        return tension * edge_initial_stress_work(x_b, X_b)
+    raise ValueError(f"tension law {law!r}; expected one of {TENSION_LAWS}")
 
 
 def edge_volume_beyond(x_b, plane_z):

@@ -20,12 +20,17 @@ def ring_measure(r):
     return TWO_PI * r
 
 
+def hoop_stretch(r_current, r_reference):
+    """Hoop stretch r / R of the ring of a material point at reference radius R > 0 (um)."""
+    return r_current / r_reference
+
+
 def deformation_gradient(grad_x, r_current, r_reference):
     """3x3 axisymmetric deformation gradient from the in-plane gradient of the current position.
 
     grad_x: (2, 2) d(r, z)/d(R, Z); r_current, r_reference: radii (um) at the point (R > 0).
     """
-    hoop = r_current / r_reference
+    hoop = hoop_stretch(r_current, r_reference)
     top = jnp.concatenate([grad_x, jnp.zeros((2, 1), grad_x.dtype)], axis=1)
     bottom = jnp.stack([0.0 * hoop, 0.0 * hoop, hoop])[None, :]
     return jnp.concatenate([top, bottom], axis=0)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import check_integer
+from .._validate import check_choice, check_integer
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..mesh.quality import element_jacobian_ratios
@@ -56,6 +56,7 @@ class CellStep(eqx.Module):
     contact_stiffness: jax.Array = eqx.field(converter=jnp.asarray, default=0.0)  # pN/um^3
     contact_weights: jax.Array | None = None  # (s, 3) reference tributary areas of the surface nodes
     contact_smoothing: float = eqx.field(static=True, default=0.0)
+    tension_law: str = eqx.field(static=True, default="isotropic")  # ``forms.edge_tension_energy``
 
     def _split(self, x):
         n_u = 2 * self.nodes.shape[0]
@@ -79,7 +80,7 @@ class CellStep(eqx.Module):
 
     def _edge_energy(self, x_b, k):
         """Tension and contact energy (pJ) of surface edge ``k`` at positions x_b (3, 2)."""
-        e = self.tension * forms.edge_area(x_b)
+        e = forms.edge_tension_energy(x_b, self.reference[self.surface[k]], self.tension, self.tension_law)
         if self.obstacle is not None:
             gap = jax.vmap(self.obstacle.signed_distance)(x_b)
             e = e + jnp.sum(self.contact_weights[k] * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
@@ -160,10 +161,12 @@ class CoupledSetup(eqx.Module):
 def coupled_setup(
     mesh, inside: np.ndarray, material, *, tension: float, dt: float, end_pressures=None,
     viscosity: float = PLASMA_VISCOSITY, obstacle=None, penalty_factor: float = 1e3, contact_smoothing: float = 0.0,
+    tension_law: str = "isotropic",
 ) -> CoupledSetup:
     """The coupled step of a cell (the elements ``inside``) in the tube ``mesh``, for
     ``simulate_cell_in_flow`` and the jit-able ``march_in_flow`` (arguments as there)."""
     inside, surface, _ = checked_march(mesh, inside, viscosity, tension, dt, 1)
+    check_choice("tension_law", tension_law, forms.TENSION_LAWS)
     elements = np.asarray(mesh.elements, dtype=np.int64)
     ends = dict(end_pressures or {"inlet": 0.0, "outlet": 0.0})
     # boundary conditions, end loads and the pattern as for the plasma alone
@@ -188,7 +191,7 @@ def coupled_setup(
         jnp.asarray(elements[inside], jnp.int32), jnp.asarray(np.flatnonzero(inside), jnp.int32),
         jnp.asarray(float(viscosity)), material, history, jnp.asarray(float(tension)), jnp.asarray(surface, jnp.int32),
         plasma.end_edges, plasma.end_pressure, jnp.asarray(float(dt)), plasma.dirichlet_dofs, pattern, jnp.asarray(scale),
-        **contact,
+        **contact, tension_law=tension_law,
     )
     return CoupledSetup(system, np.unique(elements[inside]), np.unique(surface))
 
@@ -197,6 +200,7 @@ def simulate_cell_in_flow(
     mesh, inside: np.ndarray, material, *, tension: float, dt: float, n_steps: int, end_pressures=None,
     viscosity: float = PLASMA_VISCOSITY, mesh_motion=None, stop=None, target_displacement=None, max_dt=None,
     max_cutbacks: int = 6, obstacle=None, penalty_factor: float = 1e3, contact_smoothing: float = 0.0, progress=None,
+    tension_law: str = "isotropic",
 ) -> CellFlowHistory:
     """March a cell (the elements ``inside``, of ``material``, with cortical ``tension``
     pN/um) in plasma of ``viscosity`` (Pa s) through the tube ``mesh`` (no slip on "wall",
@@ -209,10 +213,11 @@ def simulate_cell_in_flow(
     than ``MAX_STEP_OVERSHOOT`` times that is retried shorter. A step whose Newton solve fails
     is halved; after ``max_cutbacks`` retries the error says where and why.
     obstacle: a rigid surface the cell's surface nodes may not cross (frictionless penalty
-    contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``)."""
+    contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``).
+    tension_law: how the tension acts (``forms.edge_tension_energy``)."""
     setup = coupled_setup(mesh, inside, material, tension=tension, dt=dt, end_pressures=end_pressures,
                           viscosity=viscosity, obstacle=obstacle, penalty_factor=penalty_factor,
-                          contact_smoothing=contact_smoothing)  # checks the inputs but n_steps
+                          contact_smoothing=contact_smoothing, tension_law=tension_law)  # checks the inputs but n_steps
     inside, n_steps = np.asarray(inside, dtype=bool), check_integer("n_steps", n_steps, 1)
     elements = np.asarray(mesh.elements, dtype=np.int64)
     cell_nodes, history = np.asarray(setup.cell_nodes), setup.system.history

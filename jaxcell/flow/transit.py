@@ -76,7 +76,7 @@ class _Case(eqx.Module):
 
 def _prepare(material, *, tension, pressure_drop, capillary_radius, min_radius, curvature_radius, cell_radius,
              viscosity, delta, start_gap, upstream, downstream, refinement, target_displacement, dt,
-             tube_elements=None) -> _Case:
+             tension_law="isotropic", tube_elements=None) -> _Case:
     dp = float(check_positive("pressure_drop", pressure_drop, unit="Pa"))
     a = float(check_positive("cell_radius", cell_radius, unit="um"))
     surface = Constriction(min_radius, curvature_radius, capillary_radius, delta)
@@ -97,7 +97,7 @@ def _prepare(material, *, tension, pressure_drop, capillary_radius, min_radius, 
     step = a / 40.0 if target_displacement is None else float(check_positive("target_displacement", target_displacement, unit="um"))
     dt0 = step / (2.0 * u_mean) if dt is None else float(check_positive("dt", dt, unit="s"))
     setup_args = dict(tension=tension, dt=dt0, end_pressures={"inlet": dp, "outlet": 0.0}, viscosity=viscosity,
-                      obstacle=surface)
+                      obstacle=surface, tension_law=tension_law)
     return _Case(surface, mesh, layout, inside, step, setup_args)
 
 
@@ -132,7 +132,7 @@ def transit(
     start_gap: float | None = None,
     upstream: float | None = None, downstream: float | None = None, refinement: int = 3,
     target_displacement: float | None = None, dt: float | None = None, max_steps: int = 5000, progress=None,
-    march: str = "host",
+    march: str = "host", tension_law: str = "isotropic",
 ) -> TransitResult:
     """Transit of a spherical cell (``material``, cortical ``tension`` pN/um, radius um)
     through the constriction R(z) = (R_min + a) - sqrt(a^2 - z^2) of a capillary, driven by
@@ -142,6 +142,8 @@ def transit(
     extends ``upstream`` and ``downstream`` (default 4 capillary radii beyond the cell's
     start and the constriction's outlet plus a cell diameter). Steps adapt so that the cell
     moves about ``target_displacement`` um per step (default a fortieth of its radius).
+    ``tension_law``: how the tension acts, ``"isotropic"`` or the thesis's ``"initial_stress"``
+    (``forms.edge_tension_energy``).
 
     march: "host" (each step compiled, the plasma mesh rebuilt between them; reports
     ``progress(step, max_steps)`` and cuts back a step whose sparse factorisation raises) or
@@ -154,11 +156,11 @@ def transit(
                                    curvature_radius=curvature_radius, viscosity=viscosity, delta=delta, start_gap=start_gap)],
                              capillary_radius=capillary_radius, cell_radius=cell_radius, refinement=refinement,
                              target_displacement=target_displacement, dt=dt, max_steps=max_steps, upstream=upstream,
-                             downstream=downstream)[0]
+                             downstream=downstream, tension_law=tension_law)[0]
     case = _prepare(material, tension=tension, pressure_drop=pressure_drop, capillary_radius=capillary_radius,
                     min_radius=min_radius, curvature_radius=curvature_radius, cell_radius=cell_radius,
                     viscosity=viscosity, delta=delta, start_gap=start_gap, upstream=upstream, downstream=downstream,
-                    refinement=refinement, target_displacement=target_displacement, dt=dt)
+                    refinement=refinement, target_displacement=target_displacement, dt=dt, tension_law=tension_law)
     mesh, layout, l = case.mesh, case.layout, float(case.surface.half_length)
 
     def motion(x):
@@ -180,7 +182,8 @@ PER_CASE = ("material", "tension", "pressure_drop", "min_radius", "curvature_rad
 
 def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinement: int = 3,
                   target_displacement: float | None = None, dt: float | None = None, max_steps: int = 5000,
-                  upstream: float | None = None, downstream: float | None = None, throw: bool = True) -> list[TransitResult]:
+                  upstream: float | None = None, downstream: float | None = None, throw: bool = True,
+                  tension_law: str = "isotropic") -> list[TransitResult]:
     """Transits of several ``cases`` (dicts of ``PER_CASE`` arguments of ``transit``) run as
     one vmapped, jit-compiled march over one mesh topology: the plasma mesh is rebuilt around
     each cell in jax.numpy, and each case adapts its own steps (the batch runs until its
@@ -204,7 +207,8 @@ def transit_batch(cases, *, capillary_radius: float, cell_radius: float, refinem
             raise ParameterError(f"transit_batch: case {i} lacks {missing[0]!r}")
     max_steps = check_integer("max_steps", max_steps, 1)
     shared = dict(capillary_radius=capillary_radius, cell_radius=cell_radius, refinement=refinement,
-                  target_displacement=target_displacement, upstream=upstream, downstream=downstream, dt=dt)
+                  target_displacement=target_displacement, upstream=upstream, downstream=downstream, dt=dt,
+                  tension_law=tension_law)
     full = [dict(dict(viscosity=PLASMA_VISCOSITY, delta=0.1, start_gap=None), **c) for c in cases]
     drafts = [_prepare(**shared, **c) for c in full]
     # one topology: as many element rows up- and downstream as the longest segment needs

@@ -46,6 +46,7 @@ def aspiration_problem(
     contact_points: int | None = None,
     contact_smoothing: float = 0.01,
     mesh=None,
+    tension_law: str = "isotropic",
 ) -> Aspiration:
     """Thesis Table I geometry; the tip's rounding (radius h/2) touches the cell to within
     ``gap`` (um). ``seat`` (um) is how far the far pole is pushed to seat the cell against the
@@ -56,7 +57,8 @@ def aspiration_problem(
     (default: enough for a spacing of 1/16 of the tip radius) with a C2 penalty onset over
     ``contact_smoothing`` um, so the contact force moves smoothly from point to point as the
     cell slides over the tip. With one or two points carrying the whole ring (8 points per
-    edge, or 32 on the coarser refinement-3 mesh) Newton cycles between active sets."""
+    edge, or 32 on the coarser refinement-3 mesh) Newton cycles between active sets.
+    ``tension_law``: how the tension acts (``forms.edge_tension_energy``)."""
     check_positive("cell_radius", cell_radius, unit="um")
     check_positive("pipette_radius", pipette_radius, unit="um")
     check_positive("wall_thickness", wall_thickness, unit="um")
@@ -82,6 +84,7 @@ def aspiration_problem(
         suction_plane=zc,
         contact_points=contact_points,
         contact_smoothing=contact_smoothing,
+        tension_law=tension_law,
     )
     problem = StaticProblem.build(mesh, material, springs=[(bottom, 1, 1e-6)], **common)
     seating = StaticProblem.build(mesh, material, fixed=[(bottom, 1, seat)], **common)

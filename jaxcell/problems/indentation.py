@@ -72,6 +72,7 @@ def indentation_problem(
     mesh=None,
     adhesion: float | None = None,
     adhesion_range: float = 0.2,
+    tension_law: str = "isotropic",
 ) -> Indentation:
     """A cell of ``cell_radius`` (um) on a substrate at z = -R, the probe touching its top pole
     at z = +R and moving down by the load (um). The bottom pole is held in z: it is the first
@@ -82,6 +83,7 @@ def indentation_problem(
 
     ``adhesion``: work of adhesion (pN/um) between the probe and the cell, released over gaps
     up to ``adhesion_range`` (um; ``StaticProblem.build``); None: no adhesion term.
+    ``tension_law``: how the cortical tension acts (``forms.edge_tension_energy``).
     """
     check_positive("cell_radius", cell_radius, unit="um")
     probe = flat_punch() if probe is None else probe
@@ -103,6 +105,7 @@ def indentation_problem(
         contact_smoothing=contact_smoothing,
         adhesion=None if adhesion is None else (0.0, adhesion),
         adhesion_range=adhesion_range,
+        tension_law=tension_law,
     )
     held_row = int(np.searchsorted(np.asarray(problem.dirichlet_dofs), 2 * bottom + 1))
     return Indentation(problem, placed, float(cell_radius), (held_row,))

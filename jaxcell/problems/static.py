@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_nonnegative, check_positive
+from .._validate import ParameterError, check_choice, check_nonnegative, check_positive
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..materials import AbstractMaterial
@@ -64,6 +64,7 @@ class StaticProblem(eqx.Module):
     region_scale: jax.Array | None = None  # (n_el,) factor on each element's energy, see ``with_region_scale``
     adhesion: jax.Array | None = None  # (n_obs,) work of adhesion W (pN/um) with each obstacle, see ``build``
     adhesion_range: float = eqx.field(static=True, default=0.2)  # um, reach of the cohesive zone
+    tension_law: str = eqx.field(static=True, default="isotropic")  # see ``build`` and ``forms.edge_tension_energy``
 
     @classmethod
     def build(
@@ -86,6 +87,7 @@ class StaticProblem(eqx.Module):
         area_modulus=0.0,
         adhesion=None,
         adhesion_range: float = 0.2,
+        tension_law: str = "isotropic",
     ) -> "StaticProblem":
         """Build from a ``Mesh``.
 
@@ -109,9 +111,13 @@ class StaticProblem(eqx.Module):
         gains -W_i phi(g) per unit current area, phi = 1 in contact falling smoothly to 0 at
         g = ``adhesion_range`` (um; ``forms.adhesion_profile``). A rigid sphere of radius R at
         gap g0 from a plane is pulled by 2 pi R W phi(g0) (tests/test_adhesion.py).
+        tension_law: ``"isotropic"`` (tension times the current area) or ``"initial_stress"``
+        (a constant second Piola-Kirchhoff stress resultant in a membrane, the thesis's
+        implementation; ``forms.edge_initial_stress_work``).
         """
         check_nonnegative("tension", tension, unit="pN/um")
         check_nonnegative("area_modulus", area_modulus, unit="pN/um")
+        check_choice("tension_law", tension_law, forms.TENSION_LAWS)
         check_positive("penalty_factor", penalty_factor)
         check_positive("adhesion_range", adhesion_range, unit="um")
         obstacles = tuple(obstacles)
@@ -193,6 +199,7 @@ class StaticProblem(eqx.Module):
             area_modulus=jnp.asarray(area_modulus, dtype=float),
             adhesion=None if adhesion is None else jnp.asarray(adhesion),
             adhesion_range=float(adhesion_range),
+            tension_law=tension_law,
         )
 
     def with_region_scale(self, scale) -> "StaticProblem":
@@ -234,7 +241,8 @@ class StaticProblem(eqx.Module):
     # -- energies -------------------------------------------------------------------------
     def _edge_energy(self, x_b, X_b, load, suction=0.0):
         a, a0 = forms.edge_area(x_b), forms.edge_area(X_b)
-        e = self.tension * a + 0.5 * self.area_modulus * (a - a0) ** 2 / jnp.maximum(a0, 1e-300)
+        e = forms.edge_tension_energy(x_b, X_b, self.tension, self.tension_law)
+        e = e + 0.5 * self.area_modulus * (a - a0) ** 2 / jnp.maximum(a0, 1e-300)
         if self.suction_plane is not None:
             # Suction dp pulls on the surface beyond the mouth plane: potential -dp * V_inside.
             e = e - suction * forms.edge_volume_beyond(x_b, self.suction_plane)

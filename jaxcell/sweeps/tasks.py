@@ -182,6 +182,7 @@ class TransitSweep(AbstractBatchedTask):
     refinement: int = 2
     plasma_viscosity: float = 1.0e-3
     target_displacement: float | None = None  # um the cell moves per step (None: transit's default, R_cell / 40)
+    tension_law: str = "isotropic"  # how the tension acts (``fem.forms.edge_tension_energy``)
     axes = ("G_star", "R_star", "a_star")
 
     def describe(self) -> dict:
@@ -190,6 +191,8 @@ class TransitSweep(AbstractBatchedTask):
         out = {"task": "transit", **{f: getattr(self, f) for f in fields}}
         if self.target_displacement is not None:  # (absent from stores made before it existed)
             out["target_displacement"] = self.target_displacement
+        if self.tension_law != "isotropic":  # (likewise)
+            out["tension_law"] = self.tension_law
         return out
 
     def _case(self, full: dict) -> dict:
@@ -203,7 +206,7 @@ class TransitSweep(AbstractBatchedTask):
 
     def _shared(self) -> dict:
         return dict(capillary_radius=self.capillary_factor * self.cell_radius, cell_radius=self.cell_radius,
-                    refinement=self.refinement, target_displacement=self.target_displacement)
+                    refinement=self.refinement, target_displacement=self.target_displacement, tension_law=self.tension_law)
 
     def _row(self, res, case: dict) -> dict:
         return {"T_star": res.transit_time_s * self.dp_eff / self.mu, "transit_time_s": res.transit_time_s,
