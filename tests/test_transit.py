@@ -92,6 +92,27 @@ def test_a_cell_wider_than_the_throat_squeezes_through_in_contact():
     assert chain_volume == pytest.approx(r.volumes[-1], rel=0.05)
 
 
+def test_the_thesis_tension_law_holds_back_a_cell_drawn_into_the_throat():
+    """The cell of the contact test with the tension as a constant second Piola-Kirchhoff
+    stress (``tension_law="initial_stress"``, the thesis's shell). Drawn out along the axis in
+    the throat, its meridional tension gamma lambda_m / lambda_h exceeds gamma, so it passes more
+    slowly than with the isotropic tension; the host and the compiled march take the same steps
+    and give the same time (1e-9); volume kept to 1e-9, the contact surface respected."""
+    crit = 2.0 * (1.0 / 0.75 - 1.0)
+    kw = dict(tension=1.0, pressure_drop=1.5 * crit, capillary_radius=1.25, min_radius=0.75, curvature_radius=3.0,
+              cell_radius=1.0, delta=0.05, refinement=2, target_displacement=0.05)
+    iso = transit(newtonian(1.0), march="compiled", **kw)
+    host = transit(newtonian(1.0), tension_law="initial_stress", **kw)
+    compiled = transit(newtonian(1.0), tension_law="initial_stress", march="compiled", **kw)
+    print("transit: isotropic", iso.transit_time_s, "initial stress", host.transit_time_s, compiled.transit_time_s)
+    assert iso.completed and host.completed and compiled.completed
+    assert host.transit_time_s > 1.2 * iso.transit_time_s
+    assert len(compiled.times) == len(host.times)
+    assert compiled.transit_time_s == pytest.approx(host.transit_time_s, rel=1e-9)
+    assert np.max(np.abs(host.volumes / host.volumes[0] - 1.0)) < 1e-9
+    assert host.min_gap_um > -0.05e-3
+
+
 def test_beyond_the_thesis_a_cell_passes_a_throat_of_half_its_radius():
     """R* = 0.5, below the thesis's 0.625: a Maxwell cell (100 Pa, 10 Pa s, tension 1 pN/um,
     radius 1) through a throat of radius 0.5 (a* 2, capillary 1.5, a 0.05 um film) at twice
