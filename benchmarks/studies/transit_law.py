@@ -4,6 +4,8 @@
     python benchmarks/studies/transit_law.py --film        # the plasma-film sensitivity study
     python benchmarks/studies/transit_law.py --film-free   # Eq. 6.10 refitted with the plasma 10x less viscous
     python benchmarks/studies/transit_law.py --initial-stress  # Eq. 6.10 refitted with the thesis's tension law
+    python benchmarks/studies/transit_law.py --initial-stress --film-free  # both
+    (with --full these variants also run Figs. 15a-c's G* 3, 10 and 30 cases)
 
 Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
 and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
@@ -73,19 +75,20 @@ def film_study():
     print(json.dumps(out, indent=1))
 
 
-def refit_law(task: TransitSweep, name: str):
+def refit_law(task: TransitSweep, name: str, full: bool = False):
     """Eq. 6.10 refitted from the G* 100 cases of ``task`` (a variant of the study's), into
-    ``results/transit_law_<name>.{sqlite,json}``."""
+    ``results/transit_law_<name>.{sqlite,json}``; ``full`` runs Figs. 15a-c's cases too."""
     path = os.path.join(HERE, "results", f"transit_law_{name}.sqlite")
-    run_sweep(task, cases(quick=True), path, executor=Loop(), progress=True)
+    run_sweep(task, cases(quick=not full), path, executor=Loop(), progress=True)
     with ResultsStore(path, task.describe()) as store:
-        law = [r for r in store.rows() if r["status"] == "done"]
+        rows = [r for r in store.rows() if r["status"] == "done"]
+    law = [r for r in rows if r["params"]["G_star"] == 100.0]
     a, R, T = (np.array([r["params"]["a_star"] for r in law]), np.array([r["params"]["R_star"] for r in law]),
                np.array([r["result"]["T_star"] for r in law]))
     fit = fit_transit_law(a, R, T).as_dict()
     from jaxcell._atomic import write_text_atomic as _write_atomic
 
-    out = {"cases": law, "fit": fit, "relative_to_thesis": {k: fit[k] / v for k, v in THESIS_LAW.items()}}
+    out = {"cases": rows, "fit": fit, "relative_to_thesis": {k: fit[k] / v for k, v in THESIS_LAW.items()}}
     _write_atomic(os.path.join(HERE, "results", f"transit_law_{name}.json"), json.dumps(out, indent=1) + "\n")
     print(json.dumps({k: fit[k] for k in ("coefficient", "a_exponent", "R_exponent", "ci95")}))
 
@@ -94,10 +97,13 @@ def main(argv):
     enable_compilation_cache()
     if "--film" in argv:
         return film_study()
+    full = "--full" in argv
+    if "--film-free" in argv and "--initial-stress" in argv:
+        return refit_law(TransitSweep(plasma_viscosity=1e-4, tension_law="initial_stress"), "initial_stress_plasma_1e-4", full)
     if "--film-free" in argv:  # the plasma ten times less viscous: the film's drag a tenth
-        return refit_law(TransitSweep(plasma_viscosity=1e-4), "plasma_1e-4")
+        return refit_law(TransitSweep(plasma_viscosity=1e-4), "plasma_1e-4", full)
     if "--initial-stress" in argv:  # the tension as a constant 2nd Piola-Kirchhoff stress (the thesis's shell)
-        return refit_law(TransitSweep(tension_law="initial_stress"), "initial_stress")
+        return refit_law(TransitSweep(tension_law="initial_stress"), "initial_stress", full)
     task = TransitSweep()
     summary = run_sweep(task, cases("--quick" in argv), STORE, executor=Loop(), progress=True)
     print(summary, file=sys.stderr)
