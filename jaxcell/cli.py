@@ -154,6 +154,7 @@ def _cmd_aspirate(args) -> int:
     summary = {
         "problem": "aspiration",
         "model": args.model,
+        "tension_law": _tension_law(args),
         "dp_Pa": args.dp,
         "gamma_pN_per_um": args.gamma,
         "jump_um": rows["length_um"][0],
@@ -218,7 +219,7 @@ def _cmd_indent(args) -> int:
 
         curve_figure(args.plot, rows["depth_um"], {"force": rows["force_pN"]}, xlabel="depth (um)", ylabel="force (pN)",
                      title=f"indentation, {args.probe} probe: stiffness {k:.4g} pN/um")
-    summary = {"problem": "indentation", "model": args.model, "stiffness_pN_per_um": k, "stiffness_first_third_pN_per_um": k3}
+    summary = {"problem": "indentation", "model": args.model, "tension_law": _tension_law(args), "stiffness_pN_per_um": k, "stiffness_first_third_pN_per_um": k3}
     if args.json:
         print(json.dumps({**summary, **rows}))
     else:
@@ -555,14 +556,17 @@ def _positive_list(name):
 
 
 def _cmd_sweep(args) -> int:
+    from ._validate import ParameterError
     from .sweeps import DaskExecutor, IndentationSweep, Loop, ResultsStore, TransitSweep, Vmapped, grid, run_sweep
 
     if args.task == "indentation":
+        if args.tension_law != "isotropic":
+            raise ParameterError(f"--tension-law {args.tension_law} applies to transit sweeps; indentation sweeps use the isotropic tension")
         task = IndentationSweep(tension=args.gamma, refinement=args.refinement, outputs=args.outputs,
                                 max_depth_step=args.max_depth_step)
         names = {"G": args.G, "mu": args.mu, "cell_radius": args.cell_radius, "probe_radius": args.probe_radius}
     else:
-        task = TransitSweep(tension=args.gamma, refinement=args.refinement)
+        task = TransitSweep(tension=args.gamma, refinement=args.refinement, tension_law=_tension_law(args))
         names = {"G_star": args.G_star, "R_star": args.R_star, "a_star": args.a_star}
     cases = grid(**{k: v for k, v in names.items() if v is not None})
     args.executor = args.executor or ("vmap" if args.task == "indentation" else "loop")
@@ -676,6 +680,8 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--retry-failed", action="store_true", help="recompute the cases recorded as failed")
     swp.add_argument("--gamma", type=_nonnegative("gamma"), default=31.0, help="cortical tension, pN/um (default 31)")
     swp.add_argument("--refinement", type=_positive_int("refinement"), default=2, help="mesh refinement level (default 2)")
+    swp.add_argument("--tension-law", choices=("isotropic", "initial-stress"), default="isotropic",
+                     help="transit: how the tension acts (see jaxcell transit --help)")
     swp.add_argument("--outputs", type=_positive_int("outputs"), default=20, help="indentation: report intervals (default 20)")
     swp.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.05,
                      help="indentation: largest probe travel per time step, um (default 0.05)")

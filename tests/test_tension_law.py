@@ -74,3 +74,40 @@ def test_a_problem_names_an_unknown_tension_law():
     mesh = half_disc(1.0, refinement=1)
     with pytest.raises(ParameterError, match="tension_law = 'elastic'"):
         StaticProblem.build(mesh, NeoHookean(G=1.0), tension=1.0, tension_law="elastic")
+
+
+def test_the_static_problems_carry_the_law_into_their_energy():
+    """An indentation problem's total energy, at a deformation that is not equibiaxial, differs
+    between the laws by exactly the surface terms of ``forms`` (1e-10), and the aspiration
+    problem builds both its problems with the law."""
+    from jaxcell.problems.aspiration import aspiration_problem
+    from jaxcell.problems.indentation import indentation_problem
+
+    problems = {law: indentation_problem(NeoHookean(G=100.0), tension=31.0, refinement=1, tension_law=law).problem
+                for law in forms.TENSION_LAWS}
+    X = problems["isotropic"].reference_nodes
+    u = X * jnp.array([0.9, 1.2]) - X
+    x = jnp.concatenate([u.reshape(-1), jnp.zeros(3 * problems["isotropic"].elements.shape[0])])
+    energy = {law: float(p.energy(x, jnp.asarray(0.0))) for law, p in problems.items()}
+    edges = problems["isotropic"].surface_edges
+    x_b, X_b = (X + u)[edges], X[edges]
+    extra = 31.0 * float(jnp.sum(jax.vmap(forms.edge_initial_stress_work)(x_b, X_b) - jax.vmap(forms.edge_area)(x_b)))
+    assert abs(extra) > 0.01 * 31.0 * float(jnp.sum(jax.vmap(forms.edge_area)(x_b)))
+    assert energy["initial_stress"] - energy["isotropic"] == pytest.approx(extra, rel=1e-10)
+    setup = aspiration_problem(NeoHookean(G=100.0), refinement=1, tension_law="initial_stress")
+    assert setup.problem.tension_law == setup.seating.tension_law == "initial_stress"
+
+
+def test_a_transit_sweep_checks_and_passes_on_the_law(capsys, tmp_path):
+    from jaxcell.cli import main
+    from jaxcell.sweeps import TransitSweep
+
+    with pytest.raises(ParameterError, match="tension_law = 'initial-stress'"):
+        TransitSweep(tension_law="initial-stress")
+    task = TransitSweep(tension_law="initial_stress")
+    assert task._shared()["tension_law"] == "initial_stress" and task.describe()["tension_law"] == "initial_stress"
+    assert "tension_law" not in TransitSweep().describe()  # stores made before the option still match
+    store = tmp_path / "never.sqlite"
+    assert main(["sweep", "indentation", "--store", str(store), "--tension-law", "initial-stress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--tension-law" in err[0] and not store.exists()

@@ -1,6 +1,7 @@
 """Indentation studies behind the README's tables (slow on 2 cores: several minutes per run).
 
     python benchmarks/studies/indentation.py convergence   # Table IV case 1: refinement 2-4, depth step 0.02/0.01 um
+    python benchmarks/studies/indentation.py tension-laws  # Table IV's three cells with both tension laws (refinement 3)
 
 Each prints one JSON object per run.
 """
@@ -30,6 +31,19 @@ def convergence(G=185.0, mu=31.0, gamma=31.0):
         }), flush=True)
 
 
+def tension_laws(gamma=31.0):
+    """The downstroke stiffness of Table IV's cells with the isotropic tension and with the
+    thesis's initial-stress tension (``forms.edge_tension_energy``)."""
+    times = np.linspace(0.0, 2.0 * 1.5 / 5.1, 31)
+    for law in ("isotropic", "initial_stress"):
+        for G, mu in ((185.0, 31.0), (625.0, 104.0), (1350.0, 225.0)):
+            setup = indentation_problem(maxwell(G, mu), tension=gamma, refinement=3, tension_law=law)
+            start = time.perf_counter()
+            res = indent(setup, triangle_program(1.5, 5.1), times, adjoint="forward", max_depth_step=0.02)
+            print(json.dumps({"tension_law": law, "G": G, "mu": mu, "stiffness_pN_per_um": float(stiffness(res.depth_um, res.force_pN)),
+                              "wall_s": round(time.perf_counter() - start, 1)}), flush=True)
+
+
 if __name__ == "__main__":
     enable_compilation_cache()
-    {"convergence": convergence}[sys.argv[1] if len(sys.argv) > 1 else "convergence"]()
+    {"convergence": convergence, "tension-laws": tension_laws}[sys.argv[1] if len(sys.argv) > 1 else "convergence"]()

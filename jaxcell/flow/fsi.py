@@ -7,7 +7,8 @@ nodes is continuous and their forces balance without any interface unknowns. One
 minimises (and is stationary in the pressures of)
 
     Pi(v, p) = dt Pi_Stokes(v, p; x_n)  +  sum_cell L_e(x_n + dt v, p; history)
-               + gamma Area(x_n + dt v)
+               + gamma Area(x_n + dt v)      (or the thesis's initial-stress tension,
+                                               ``fem.forms.edge_tension_energy``)
 
 where L_e is the cell's mixed Lagrangian (its incremental viscoelastic potential,
 ``fem.forms.element_lagrangian``) over its reference configuration, so the cell uses the same

@@ -6,6 +6,9 @@ Energy (pJ = pN um):
     Pi(u, p; load) = sum_e L_e(u, p) + gamma * Area(u) + sum_i sum_a w_a k/2 <-g_i(x_a)>^2
                      - sum_i W_i sum_a a_a phi(g_i(x_a))
 
+(gamma * Area is the isotropic tension; ``tension_law="initial_stress"`` puts the thesis's
+constant second Piola-Kirchhoff stress in its place, ``fem.forms.edge_tension_energy``)
+
 with g_i the signed distance to obstacle i translated by ``travel_i * load`` along z. The
 contact term is a one-sided quadratic penalty at the surface nodes or Gauss points (see
 docs/contact in the README); the last is adhesion: a work of adhesion W_i (pN/um) per unit
@@ -105,7 +108,8 @@ class StaticProblem(eqx.Module):
         (a pipette tip) between nodes.
         area_modulus: K_A (pN/um), a cortical tension that rises with the local dilation of
         the surface, gamma = tension + K_A (a/a_0 - 1): surface energy per edge
-        tension * a + K_A / 2 (a - a_0)^2 / a_0, with a_0 the edge's reference area.
+        tension * a + K_A / 2 (a - a_0)^2 / a_0 (the first term as ``tension_law`` says), with
+        a_0 the edge's reference area.
         adhesion: work of adhesion W (pN/um; 1 pN/um = 1 uJ/m^2) with each obstacle (a
         sequence, one per obstacle), or None for none: the surface at gap g from obstacle i
         gains -W_i phi(g) per unit current area, phi = 1 in contact falling smoothly to 0 at

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError
+from .._validate import ParameterError, check_choice
 from ..contact import FlatPunch
 from ..materials import maxwell
 from ..problems.indentation import indent, indentation_problem, stiffness, triangle_program, with_cell_radius, with_probe
@@ -184,6 +184,11 @@ class TransitSweep(AbstractBatchedTask):
     target_displacement: float | None = None  # um the cell moves per step (None: transit's default, R_cell / 40)
     tension_law: str = "isotropic"  # how the tension acts (``fem.forms.edge_tension_energy``)
     axes = ("G_star", "R_star", "a_star")
+
+    def __check_init__(self):
+        from ..fem.forms import TENSION_LAWS
+
+        check_choice("tension_law", self.tension_law, TENSION_LAWS)
 
     def describe(self) -> dict:
         fields = ("G_star", "R_star", "a_star", "cell_radius", "mu", "tension", "dp_eff", "capillary_factor", "delta",
