@@ -97,6 +97,10 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+#: ``fem.forms.TENSION_LAWS`` as command-line words (not imported: parsing stays free of jax)
+_TENSION_LAWS = ("isotropic", "initial-stress")
+
+
 def _tension_law(args) -> str:
     return args.tension_law.replace("-", "_")
 
@@ -437,7 +441,7 @@ def _add_material_arguments(parser) -> None:
     parser.add_argument("--mu", type=_positive("mu"), default=15.0, help="viscosity, Pa s (default 15)")
     parser.add_argument("--gamma", type=_nonnegative("gamma"), default=31.0, help="cortical tension, pN/um (default 31)")
     parser.add_argument("--small-strain", action="store_true", help="small-strain (Green-Lagrange) variant, as in Dong's model")
-    parser.add_argument("--tension-law", choices=("isotropic", "initial-stress"), default="isotropic",
+    parser.add_argument("--tension-law", choices=_TENSION_LAWS, default="isotropic",
                         help="isotropic: the tension gamma in every direction (default); initial-stress: a constant "
                              "second Piola-Kirchhoff stress in a membrane, as the thesis's ADINA shell")
 
@@ -680,7 +684,7 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--retry-failed", action="store_true", help="recompute the cases recorded as failed")
     swp.add_argument("--gamma", type=_nonnegative("gamma"), default=31.0, help="cortical tension, pN/um (default 31)")
     swp.add_argument("--refinement", type=_positive_int("refinement"), default=2, help="mesh refinement level (default 2)")
-    swp.add_argument("--tension-law", choices=("isotropic", "initial-stress"), default="isotropic",
+    swp.add_argument("--tension-law", choices=_TENSION_LAWS, default="isotropic",
                      help="transit: how the tension acts (see jaxcell transit --help)")
     swp.add_argument("--outputs", type=_positive_int("outputs"), default=20, help="indentation: report intervals (default 20)")
     swp.add_argument("--max-depth-step", type=_positive("max depth step"), default=0.05,

@@ -70,6 +70,12 @@ def test_under_equibiaxial_stretch_the_two_laws_are_one():
     assert float(jnp.max(jnp.abs(g_init - g_iso))) > 0.1 * float(jnp.max(jnp.abs(g_iso)))
 
 
+def test_the_command_line_offers_the_laws_of_forms():
+    from jaxcell.cli import _TENSION_LAWS
+
+    assert _TENSION_LAWS == tuple(law.replace("_", "-") for law in forms.TENSION_LAWS)
+
+
 def test_a_problem_names_an_unknown_tension_law():
     mesh = half_disc(1.0, refinement=1)
     with pytest.raises(ParameterError, match="tension_law = 'elastic'"):

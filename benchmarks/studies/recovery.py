@@ -200,14 +200,13 @@ def linear(G=185.0, mu=31.0):
     sd = np.sqrt(np.diag(cov))
     solve = np.linalg.solve(J.T @ J, J.T)
     log_bias = np.log([bias["G"] / G, bias["mu"] / mu])
-    z_q = 1.959963984540054
     rows = []
     for r in records:
         lin = solve @ (_noisy(truth, curve, r["seed"]).force_pN - f0)  # log offsets from the bias point
         fit = np.log([r["values"]["G"] / bias["G"], r["values"]["mu"] / bias["mu"]])
         rows.append({"seed": r["seed"], "linear_z": (lin / sd).tolist(), "fit_z": (fit / sd).tolist(),
-                     "known_sigma_covers_bias_point": bool(np.all(np.abs(lin / sd) <= z_q)),
-                     "known_sigma_covers_truth": bool(np.all(np.abs((lin + log_bias) / sd) <= z_q)),
+                     "known_sigma_covers_bias_point": bool(np.all(np.abs(lin / sd) <= _NORMAL_95)),
+                     "known_sigma_covers_truth": bool(np.all(np.abs((lin + log_bias) / sd) <= _NORMAL_95)),
                      "stored_covers_truth": bool(all(_covers(r, {"G": G, "mu": mu}, t_quantile_95(POINTS - 2)).values()))})
     z = np.array([row["linear_z"] for row in rows])
     out = {"sigma_pN": sigma, "sd_log": sd.tolist(), "corr": float(cov[0, 1] / (sd[0] * sd[1])),

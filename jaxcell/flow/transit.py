@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_integer, check_positive
+from .._validate import ParameterError, check_choice, check_integer, check_positive
 from ..contact.obstacles import Constriction
 from ..mesh.capillary import capillary_with_cell, check_plasma_quality, plasma_nodes
 from ..solvers.newton import SolverError
@@ -149,8 +149,7 @@ def transit(
     ``progress(step, max_steps)`` and cuts back a step whose sparse factorisation raises) or
     "compiled" (the whole march one compiled loop, ``transit_batch`` of this one case: faster,
     the same steps; no progress reports)."""
-    if march not in ("host", "compiled"):
-        raise ParameterError(f"march = {march!r} must be 'host' or 'compiled'")
+    check_choice("march", march, ("host", "compiled"))
     if march == "compiled":
         return transit_batch([dict(material=material, tension=tension, pressure_drop=pressure_drop, min_radius=min_radius,
                                    curvature_radius=curvature_radius, viscosity=viscosity, delta=delta, start_gap=start_gap)],

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_positive
+from .._validate import ParameterError, check_choice, check_positive
 from ..solvers.newton import RESULTS, Newton, SolverError, continuation_solve, root_solve
 from .static import StaticProblem, Step
 
@@ -229,8 +229,7 @@ def solve_transient(
     """
     ts = jnp.atleast_1d(jnp.asarray(save_at, dtype=float))
     check_positive("dt0", dt0, unit="s")
-    if adjoint not in ("reverse", "forward"):
-        raise ParameterError(f"adjoint = {adjoint!r} must be 'reverse' or 'forward'")
+    check_choice("adjoint", adjoint, ("reverse", "forward"))
     if instantaneous is None:
         comp = getattr(problem.material, "compliance", None)
         # A traced compliance is a finite modulus being differentiated or vmapped.
