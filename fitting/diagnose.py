@@ -454,7 +454,9 @@ def diagnose(
 
     store = None
     if checkpoint is not None:
-        settings = (values, tuple(free), tuple(names), folds, alpha, bic_threshold, max_effects, scales, max_steps,
+        # not ``max_effects``: it decides only whether another round starts, so a run that stopped
+        # after fewer rounds is resumed by one allowed more
+        settings = (values, tuple(free), tuple(names), folds, alpha, bic_threshold, scales, max_steps,
                     screen_steps, full_fits, mode, cv, tie_bic, _RETAKE, _LEGS, _LINE_SEARCH)
         store = FitStore(checkpoint, fingerprint(code_version(), model, settings, [(c.time_s, c.depth_um, c.force_pN) for c in curves]))
 

@@ -97,6 +97,14 @@ def test_an_interrupted_diagnosis_resumes_without_refitting_and_ends_as_an_unint
     again = diag.diagnose(curve, checkpoint=path, **kwargs)  # finished: nothing is fitted
     assert calls == [] and again.after.values == reference.after.values
 
+    # allowed more effects, the same checkpoint is resumed, not refused: ``max_effects`` only
+    # decides whether another round starts, so round 1 comes from the file unchanged
+    calls.clear()
+    longer = diag.diagnose(curve, checkpoint=path, **{**kwargs, "max_effects": 2})
+    assert not reference.added and calls == []  # nothing added: no second round, nothing refitted
+    assert [(c.name, c.bic) for c in longer.rounds[0][1]] == [(c.name, c.bic) for c in reference.rounds[0][1]]
+    assert longer.after.values == reference.after.values
+
 
 def test_a_checkpoint_of_another_diagnosis_is_refused_and_a_failed_write_stops_the_run(tmp_path):
     from fitting.checkpoint import CheckpointError, FitStore, code_version

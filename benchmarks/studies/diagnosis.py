@@ -12,7 +12,7 @@ separating elastic from viscous effects); Gaussian noise of 1% of the peak.
 Cross-validation folds: ``DIAG_CV`` (interleaved; records without ``cv`` used contiguous
 blocks, which refused a hidden force baseline, so the folds were changed). Mesh correction:
 ``DIAG_MESH`` (``candidate``; records without ``mesh`` used one correction at the base fit).
-Depths: ``DIAG_DEPTHS`` (one curve of 1.5 um; e.g. ``1.0,1.5`` fits two curves together). A case is correct when the first added effect is the hidden one (none for ``none``) and
+Depths: ``DIAG_DEPTHS`` (one curve of 1.5 um; e.g. ``1.0,1.5`` fits two curves together). Rounds: ``DIAG_MAX_EFFECTS`` (3). A case is correct when the first added effect is the hidden one (none for ``none``) and
 the final RMSE is within 30% of the RMS of the noise actually drawn (``realized_noise``). Results go to
 ``benchmarks/studies/results/diagnosis.json`` (or ``DIAG_OUT``) after every case
 (atomically, reread first so that cases run side by side are all kept); finished cases are
@@ -49,6 +49,10 @@ CV = os.environ.get("DIAG_CV", "interleaved")
 #: the mesh correction's mode (``fitting.diagnose.diagnose``): records written before the
 #: per-candidate correction carry no ``mesh`` and used one correction at the base fit
 MESH = os.environ.get("DIAG_MESH", "candidate")
+#: the most effects a case may add (``DIAG_MAX_EFFECTS``, the diagnosis's default 3). A case is
+#: judged by its first added effect, which one round decides; ``1`` stops after that round, and a
+#: later run with more resumes from the same checkpoint (records without it allowed 3)
+MAX_EFFECTS = int(os.environ.get("DIAG_MAX_EFFECTS", 3))
 #: each case's checkpoint (``diagnose(..., checkpoint=)``): a case stopped part-way resumes
 #: from its finished fits (the folder is not tracked by git)
 CHECKPOINTS = os.environ.get("DIAG_CHECKPOINTS", os.path.join(HERE, "results", "checkpoints"))
@@ -110,10 +114,10 @@ def _is_correct(rec: dict) -> bool:
 def _setting(rec: dict) -> tuple:
     """The settings a record ran with (records written before a setting existed used its
     first value): cross-validation folds, mesh correction, depths."""
-    return rec.get("cv", "blocks"), rec.get("mesh", "base"), [float(x) for x in rec.get("depths", [DEPTH])]
+    return rec.get("cv", "blocks"), rec.get("mesh", "base"), [float(x) for x in rec.get("depths", [DEPTH])], rec.get("max_effects", 3)
 
 
-SETTING = (CV, MESH, list(DEPTHS))
+SETTING = (CV, MESH, list(DEPTHS), MAX_EFFECTS)
 
 
 def run(case: str) -> dict:
@@ -123,7 +127,7 @@ def run(case: str) -> dict:
     tag = "" if DEPTHS == (DEPTH,) else "_depths" + "-".join(f"{d:g}" for d in DEPTHS)
     checkpoint = os.path.join(CHECKPOINTS, f"{case}_data{DATA_REF}_fit{FIT_REF}_{CV}_{MESH}{tag}.json")
     d = diagnose(curves, model=IndentationModel(refinement=FIT_REF, max_depth_step=0.04), values={"G": 150.0, "mu": 40.0}, cv=CV, mesh_correction=MESH,
-                 checkpoint=checkpoint, progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
+                 max_effects=MAX_EFFECTS, checkpoint=checkpoint, progress=lambda s: print(f"  [{time.time() - t0:5.0f} s] {s}", flush=True))
     out = d.to_json()
     rec = {
         "case": case, "truth": CASES[case][1], "noise_pN": sigma, "noise_rms_pN": realized_noise(sigma, curves=len(DEPTHS)),
@@ -132,7 +136,7 @@ def run(case: str) -> dict:
         "before_rmse_pN": d.before.rmse, "after_rmse_pN": d.after.rmse, "after_params": d.after.values,
         "after_ci95": {k: list(v) for k, v in d.after.ci95.items()}, "candidates": out["candidates"],
         "wall_s": time.time() - t0, "data_refinement": DATA_REF, "fit_refinement": FIT_REF, "cv": CV, "mesh": MESH,
-        "indistinguishable": out["indistinguishable"],
+        "max_effects": MAX_EFFECTS, "indistinguishable": out["indistinguishable"],
     }
     rec["correct"] = _is_correct(rec)
     return rec
