@@ -25,6 +25,9 @@ def _dof(m: int, k: int) -> int:
     return max(m - k, 1)
 
 
+_NORMAL_95 = 1.959963984540054  # the two-sided 95% quantile of the normal distribution
+
+
 def t_quantile_95(dof: int) -> float:
     """The two-sided 95% quantile of Student's t with ``dof`` degrees of freedom: the
     interval factor when the noise variance is estimated from the residuals (m - k degrees
@@ -38,7 +41,7 @@ def t_quantile_95(dof: int) -> float:
 class FitResult:
     values: dict  # fitted values of all parameters (fixed and tied ones included)
     stderr: dict  # standard errors of the free parameters (delta method through the transform)
-    ci95: dict  # (low, high) 95% Wald intervals (Student's t, m - k dof) of the free parameters, symmetric in the fitted coordinate
+    ci95: dict  # (low, high) 95% Wald intervals of the free parameters, symmetric in the fitted coordinate (see ``interval_noise``)
     correlation: np.ndarray  # (k, k) between the free parameters, in the order of ``free``
     free: tuple
     rmse: float  # root-mean-square residual at the optimum
@@ -49,6 +52,10 @@ class FitResult:
     message: str = ""
     cost: float = float("nan")  # sum of squared residuals
     jacobian: np.ndarray | None = None  # d residuals / d fitted coordinates at the optimum
+    # the noise level (pN, or the residuals' unit) and the quantile of the intervals: by default
+    # ``noise`` with Student's t at m - k dof; with ``fit_least_squares(noise=...)`` the given level
+    interval_noise: float = float("nan")
+    interval_quantile: float = float("nan")
 
     @property
     def dof(self) -> int:
@@ -68,6 +75,8 @@ class FitResult:
             "correlation": [[num(v) for v in row] for row in np.asarray(self.correlation)],
             "rmse_pN": num(self.rmse),
             "noise_pN": num(self.noise),
+            "interval_noise_pN": num(self.interval_noise),
+            "interval_quantile": num(self.interval_quantile),
             "cost": num(self.cost),
             "iterations": self.iterations,
             "converged": bool(self.converged),
@@ -234,7 +243,7 @@ def _compiled_functions(residuals: CompiledResiduals, coords):
 
 def fit_least_squares(
     residuals, initial: dict, free, *, tied=None, bounds=None, method="lm", rtol=1e-8, atol=1e-8, max_steps=100, throw=True,
-    progress=None,
+    progress=None, noise=None,
 ) -> FitResult:
     """Minimise sum(residuals(values)^2) over the ``free`` parameters; the others stay at their
     ``initial`` values, except the ``tied`` ones, given as functions of the other values (e.g.
@@ -247,7 +256,15 @@ def fit_least_squares(
     returned with ``converged=False`` and a message instead of raising. ``progress(iteration,
     cost=...)`` is called after each Levenberg-Marquardt iteration of the host loop (for
     example a ``jaxcell._progress.progress_bar``).
+
+    ``noise``: the intervals' noise level. ``None`` estimates it from the residuals (m - k
+    degrees of freedom, Student's t). ``(sigma, dof)`` gives a level measured apart from the fit
+    (for example the scatter of a force curve's baseline before contact, ``Preprocessed.noise_pN``,
+    from ``dof`` points less the baseline's two parameters): the covariance is sigma^2 (J^T J)^-1
+    and the quantile Student's t at ``dof``, or the normal one for ``dof=None`` (a known level).
+    The residuals' own scatter then does not widen or narrow the intervals.
     """
+    noise = _check_noise(noise)
     coords = _Coordinates(initial, free, tied, bounds)
     if isinstance(residuals, CompiledResiduals):
         if method != "lm":
@@ -267,14 +284,32 @@ def fit_least_squares(
         raise ParameterError(f"method = {method!r}; expected 'lm' or 'optimistix'")
     if not converged and throw:
         raise ParameterError(f"fit_least_squares: {message}")
-    return _result(coords, theta, r, J, iterations, converged, message)
+    return _result(coords, theta, r, J, iterations, converged, message, noise)
 
 
-def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
+def _check_noise(noise):
+    if noise is None:
+        return None
+    try:
+        sigma, dof = noise
+    except (TypeError, ValueError):
+        raise ParameterError(f"noise = {noise!r}; expected None or (sigma, dof), sigma > 0 and dof an integer >= 1 or None") from None
+    if not (isinstance(sigma, (int, float, np.floating, np.integer)) and np.isfinite(sigma) and sigma > 0):
+        raise ParameterError(f"noise = {noise!r}: sigma = {sigma!r} must be a finite number > 0")
+    if dof is not None and not (isinstance(dof, (int, np.integer)) and dof >= 1):
+        raise ParameterError(f"noise = {noise!r}: dof = {dof!r} must be an integer >= 1, or None for a known level")
+    return float(sigma), (None if dof is None else int(dof))
+
+
+def _result(coords, theta, r, J, iterations, converged, message, noise=None) -> FitResult:
     m, k = r.size, len(coords.free)
     dof = _dof(m, k)
     cost = float(r @ r)
     sigma2 = cost / dof
+    if noise is None:
+        interval_sigma, t95 = float(np.sqrt(sigma2)), t_quantile_95(dof)
+    else:
+        interval_sigma, t95 = noise[0], (_NORMAL_95 if noise[1] is None else t_quantile_95(noise[1]))
     with np.errstate(over="ignore", invalid="ignore"):
         JTJ = J.T @ J
     if not (np.all(np.isfinite(JTJ)) and np.all(np.isfinite(r))):
@@ -283,12 +318,12 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
         values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}
         return FitResult(values, nan, {n: (float("nan"), float("nan")) for n in coords.free}, np.full((k, k), np.nan), coords.free,
                          float("nan"), float("nan"), iterations, r, False, message or "the Jacobian overflows", float("nan"), J)
-    cov_theta = sigma2 * np.linalg.pinv(JTJ)
+    cov_theta = interval_sigma**2 * np.linalg.pinv(JTJ)
     sd_theta = np.sqrt(np.maximum(np.diag(cov_theta), 0.0))
     values = {k_: float(v) for k_, v in coords.unpack(jnp.asarray(theta)).items()}
     dvalue = [float(jax.grad(lambda t, i=i: coords.value(i, t))(jnp.asarray(theta[i]))) for i in range(k)]
     stderr = {n: abs(dvalue[i]) * sd_theta[i] for i, n in enumerate(coords.free)}
-    ci95, t95 = {}, t_quantile_95(dof)
+    ci95 = {}
     for i, n in enumerate(coords.free):
         lo, hi = (float(coords.value(i, jnp.asarray(theta[i] + s * t95 * sd_theta[i]))) for s in (-1.0, 1.0))
         ci95[n] = (min(lo, hi), max(lo, hi))
@@ -302,7 +337,7 @@ def _result(coords, theta, r, J, iterations, converged, message) -> FitResult:
                                                          + ", which ran off towards the end of its range")
     return FitResult(
         values, stderr, ci95, corr, coords.free, float(np.sqrt(np.mean(r * r))), float(np.sqrt(sigma2)), iterations, r,
-        converged, message, cost, J,
+        converged, message, cost, J, interval_sigma, t95,
     )
 
 
@@ -448,14 +483,15 @@ class Profile:
     name: str
     values: np.ndarray
     cost: np.ndarray  # sum of squared residuals, re-minimised over the others
-    threshold: float  # cost_min + F(1, m - k; 0.95) sigma^2 (= t^2 sigma^2): the likelihood-ratio 95% level
+    threshold: float  # cost_min + q^2 sigma^2 at the fit's interval noise and quantile (t at m - k dof: F(1, m - k; 0.95) = t^2)
     ci95: tuple  # where the profile crosses the threshold (nan where it does not within the grid)
 
 
 def profile(residuals, result: FitResult, name: str, values, *, tied=None, bounds=None, **kwargs) -> Profile:
     """Profile of the cost in parameter ``name`` (a free parameter of ``result``): at each of
     ``values`` the parameter is fixed and the other free ones re-fitted (warm-started from the
-    neighbouring grid point). The likelihood-ratio interval uses the fit's noise estimate."""
+    neighbouring grid point). The likelihood-ratio interval uses the noise level and quantile
+    of the fit's intervals (``FitResult.interval_noise``)."""
     if name not in result.free:
         raise ParameterError(f"profile: {name!r} is not a free parameter of the fit {list(result.free)}")
     values = np.asarray(values, dtype=float)
@@ -476,8 +512,12 @@ def profile(residuals, result: FitResult, name: str, values, *, tied=None, bound
             else:
                 r = np.asarray(residuals({k: jnp.asarray(v) for k, v in {**start, **_tied(tied, start)}.items()}))
                 costs[j] = float(r @ r)
-    # the likelihood-ratio level with the noise estimated from the fit: F(1, m - k) = t^2
-    threshold = result.cost + t_quantile_95(result.dof) ** 2 * result.noise**2
+    # the likelihood-ratio level at the intervals' noise and quantile (by default the noise
+    # estimated from the fit, F(1, m - k) = t^2)
+    sigma, q = result.interval_noise, result.interval_quantile
+    if not (np.isfinite(sigma) and np.isfinite(q)):  # a result made before these were kept
+        sigma, q = result.noise, t_quantile_95(result.dof)
+    threshold = result.cost + q**2 * sigma**2
     return Profile(name, values, costs, threshold, _crossings(values, costs, threshold, result.values[name]))
 
 

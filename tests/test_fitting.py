@@ -400,3 +400,47 @@ def test_intervals_use_students_t_and_cover_at_95_percent():
     print(f"coverage: Student's t {covered / reps:.3f}, normal {normal_covered / reps:.3f}")
     assert abs(covered / reps - 0.95) < 0.035
     assert normal_covered / reps < 0.88
+
+
+def test_intervals_with_a_noise_level_measured_apart_from_the_fit():
+    """``noise=(sigma, dof)``: the covariance is sigma^2 (J^T J)^-1 whatever the residuals'
+    scatter, with Student's t at ``dof`` (normal for None). Closed form on a straight line; and
+    400 draws of 4 points, each with sigma estimated from 6 baseline points of its own (5 dof),
+    cover the true slope in 95% of them (within 0.035, 3 binomial standard deviations)."""
+    from fitting import CompiledResiduals
+    from fitting.fit import t_quantile_95
+
+    x = jnp.asarray([0.0, 1.0, 2.0, 3.0])
+    names = [f"y{i}" for i in range(4)]
+    line = CompiledResiduals(lambda v: v["a"] * x + v["b"] - jnp.stack([v[n] for n in names]),
+                             {"a": 1.0, "b": 0.0, **{n: 0.0 for n in names}})
+    unbounded = {"a": (None, None), "b": (None, None)}
+    y = 2.0 * np.asarray(x) + 0.7 + np.array([0.1, -0.2, 0.05, 0.3])
+    start = {"a": 1.0, "b": 0.0, **{n: float(v) for n, v in zip(names, y)}}
+    sxx = float(np.sum((np.asarray(x) - 1.5) ** 2))
+    known = fit_least_squares(line, start, ("a", "b"), bounds=unbounded, noise=(0.5, None))
+    assert known.stderr["a"] == pytest.approx(0.5 / np.sqrt(sxx), rel=1e-9)
+    assert known.interval_quantile == pytest.approx(1.959963984540054, rel=1e-12) and known.interval_noise == 0.5
+    lo, hi = known.ci95["a"]
+    assert (hi - lo) / 2 == pytest.approx(1.959963984540054 * 0.5 / np.sqrt(sxx), rel=1e-9)
+    measured = fit_least_squares(line, start, ("a", "b"), bounds=unbounded, noise=(0.5, 5))
+    lo, hi = measured.ci95["a"]
+    assert (hi - lo) / 2 == pytest.approx(t_quantile_95(5) * 0.5 / np.sqrt(sxx), rel=1e-9)
+    default = fit_least_squares(line, start, ("a", "b"), bounds=unbounded)
+    assert default.interval_noise == pytest.approx(default.noise, rel=1e-12)
+    assert default.interval_quantile == pytest.approx(t_quantile_95(2), rel=1e-12)
+
+    rng = np.random.default_rng(11)
+    covered, reps = 0, 400
+    for _ in range(reps):
+        y = 2.0 * np.asarray(x) + 0.7 + 0.1 * rng.standard_normal(4)
+        sigma = float(np.std(0.1 * rng.standard_normal(6), ddof=1))
+        start = {"a": 1.0, "b": 0.0, **{n: float(v) for n, v in zip(names, y)}}
+        lo, hi = fit_least_squares(line, start, ("a", "b"), bounds=unbounded, noise=(sigma, 5)).ci95["a"]
+        covered += lo <= 2.0 <= hi
+    print(f"coverage with the noise from 6 baseline points: {covered / reps:.3f}")
+    assert abs(covered / reps - 0.95) < 0.035
+
+    for bad, match in (((0.0, 3), "sigma = 0.0"), ((1.0, 0), "dof = 0"), (1.0, "expected None or"), ((float("nan"), 3), "sigma = nan")):
+        with pytest.raises(ParameterError, match=match):
+            fit_least_squares(line, start, ("a", "b"), bounds=unbounded, noise=bad)

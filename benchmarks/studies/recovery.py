@@ -5,6 +5,7 @@
     python benchmarks/studies/recovery.py coverage       # the seeds' acceptance counts from the stored fits
     python benchmarks/studies/recovery.py refit [SEED ...]  # are stored fits optima? refit from them and from the truth
     python benchmarks/studies/recovery.py linear         # the stored fits against the linearised estimator
+    python benchmarks/studies/recovery.py corrected [N]  # refinement-5 data, mesh-corrected fits, baseline noise
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -60,7 +61,7 @@ def truth_curve(G, mu, gamma=31.0):
 
 def _record(res, truth, seed, fit, wall):
     rec = {"seed": seed, "fit": fit, "truth": truth, "values": res.values, "ci95": {k: list(v) for k, v in res.ci95.items()},
-           "ci95_quantile": t_quantile_95(res.dof),
+           "ci95_quantile": res.interval_quantile if np.isfinite(res.interval_quantile) else t_quantile_95(res.dof),
            "corr_G_mu": float(res.correlation[0, 1]) if len(res.free) == 2 else None, "rmse_pN": res.rmse,
            "iterations": res.iterations, "wall_s": wall}
     rec["within_3pct"] = all(abs(res.values[k] / truth[k] - 1.0) <= 0.03 for k in truth)
@@ -222,6 +223,99 @@ def linear(G=185.0, mu=31.0):
     print(json.dumps({k: v for k, v in out.items() if k != "seeds"}, indent=1), flush=True)
 
 
+#: the ``corrected`` study: data one level finer again (refinement 5, 0.01 um), the fit at
+#: refinement 3 mesh-corrected from refinement 4 (the seeds study's data mesh), and the noise
+#: level measured on a baseline of ``BASELINE_POINTS`` points before contact
+FINE_DATA_MODEL = IndentationModel("maxwell", refinement=5, max_depth_step=0.01)
+CORRECTION_MODEL = DATA_MODEL
+BASELINE_POINTS = 100
+RETAKE_TOL = 2e-4  # retake the correction while a refit moves log G or log mu by more (0.02 sd)
+
+
+def _baseline_noise(sigma, seed):
+    """The noise level as an instrument's preprocessing measures it: ``BASELINE_POINTS``
+    points of the baseline before contact (their own draws), a straight line (offset and tilt)
+    removed, the scatter about it with its degrees of freedom."""
+    x = np.linspace(-1.0, 0.0, BASELINE_POINTS)
+    y = sigma * np.random.default_rng(10_000 + seed).standard_normal(BASELINE_POINTS)
+    r = y - np.polyval(np.polyfit(x, y, 1), x)
+    dof = BASELINE_POINTS - 2
+    return float(np.sqrt(r @ r / dof)), dof
+
+
+def corrected(n=20, G=185.0, mu=31.0):
+    """The seeds study without the mesh bias and with the noise measured apart from the fit
+    (the two causes ``linear`` found of the seeds' 17 of 20): data at refinement 5 with probe
+    steps of 0.01 um (the same noise draws as ``seeds``), each fitted at refinement 3 with a
+    defect correction, the difference refinement 4 makes, taken at the fit's start and retaken
+    at its result until a refit moves log G and log mu by less than ``RETAKE_TOL``; the
+    intervals use the noise level of a baseline before contact (``_baseline_noise``, Student's
+    t at its 98 dof). Each record also counts the intervals with the noise estimated from the
+    fit's residuals instead. Saved after every seed to ``recovery_corrected.json``."""
+    import jax
+    import jax.numpy as jnp
+
+    path = os.path.join(HERE, "results", "recovery_corrected.json")
+    state = _load(path) or {}
+    curve = _cycle()
+    values = {"G": G, "mu": mu, "gamma": 31.0}
+    if "truth_force_pN" not in state:
+        t0 = time.perf_counter()
+        truth = np.asarray(FINE_DATA_MODEL.simulator(curve, values)(values))
+        state = {"truth_force_pN": truth.tolist(), "truth_wall_s": time.perf_counter() - t0, "seeds": []}
+        _save(path, state)
+        print(f"refinement-5 data: {state['truth_wall_s']:.0f} s", flush=True)
+    truth = np.asarray(state["truth_force_pN"])
+    start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
+    fine = jax.jit(CORRECTION_MODEL.simulator(curve, start))
+    coarse = jax.jit(FIT_MODEL.simulator(curve, start))
+    records = state["seeds"]
+    if records:
+        start.update({k: records[-1]["values"][k] for k in ("G", "mu")})
+    done = {r["seed"] for r in records}
+    sigma_true = NOISE * float(truth.max())
+    for seed in range(n):
+        if seed in done:
+            continue
+        data = _noisy(truth, curve, seed)
+        noise = _baseline_noise(sigma_true, seed)
+        residual = CompiledResiduals(FIT_MODEL.residuals(data, start), start, offset=np.zeros(truth.size))
+        t0 = time.perf_counter()
+        point, legs = dict(start), []
+        if not records:  # no earlier seed to start from: the uncorrected fit first
+            point.update(fit_least_squares(residual, point, ("G", "mu"), rtol=RTOL, atol=RTOL).values)
+        for _ in range(4):
+            v = {k: jnp.asarray(float(point[k])) for k in ("G", "mu", "gamma")}
+            correction = np.asarray(fine(v)) - np.asarray(coarse(v))
+            res = fit_least_squares(residual.with_offset(-correction), point, ("G", "mu"), rtol=RTOL, atol=RTOL, noise=noise)
+            moved = max(abs(np.log(res.values[k] / point[k])) for k in ("G", "mu"))
+            legs.append({"at": {k: point[k] for k in ("G", "mu")}, "correction_rms_pN": float(np.sqrt(np.mean(correction**2))),
+                         "moved_log": float(moved)})
+            point = dict(res.values)
+            if moved < RETAKE_TOL:
+                break
+        rec = _record(res, {"G": G, "mu": mu}, seed, "cycle, G and mu free, mesh-corrected, baseline noise", time.perf_counter() - t0)
+        rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise, "legs": legs})
+        # the same fit's intervals with the noise from its residuals (Student's t at m - 2 dof)
+        scale = res.noise * t_quantile_95(res.dof) / (noise[0] * res.interval_quantile)
+        rec["truth_in_ci95_residual_noise"] = all(
+            abs(np.log(t / res.values[k])) <= scale * 0.5 * (np.log(res.ci95[k][1]) - np.log(res.ci95[k][0]))
+            for k, t in (("G", G), ("mu", mu)))
+        records.append(rec)
+        _save(path, state)
+        print(json.dumps({k: v for k, v in rec.items() if k != "legs"}), flush=True)
+        start.update({k: res.values[k] for k in ("G", "mu")})
+    ok = [r["within_3pct"] and r["truth_in_ci95"] for r in records]
+    summary = {"seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
+               "within_3pct_and_truth_in_ci95": sum(ok),
+               "truth_in_ci95_per_parameter": {k: sum(r["ci95"][k][0] <= t <= r["ci95"][k][1] for r in records)
+                                               for k, t in (("G", G), ("mu", mu))},
+               "within_3pct_and_truth_in_ci95_residual_noise": sum(r["within_3pct"] and r["truth_in_ci95_residual_noise"] for r in records)}
+    state["summary"] = summary
+    _save(path, state)
+    print(json.dumps(summary), flush=True)
+
+
 def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
     """Cases 2 and 3 of Table IV (case 1 is the seeds study): the whole cycle with G and mu free
     and the downstroke with tau held, from finer-mesh data; ``downstroke_free`` adds the
@@ -274,5 +368,7 @@ if __name__ == "__main__":
         refit([int(a) for a in sys.argv[2:]] or [0, 10])
     elif what == "linear":
         linear()
+    elif what == "corrected":
+        corrected(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
     else:
-        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit or linear")
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear or corrected")
