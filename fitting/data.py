@@ -127,6 +127,7 @@ class Preprocessed:
     noise_pN: float  # standard deviation of the baseline residual
     contact_height_um: float
     approach_points: int = 0  # the curve's first points that belong to the approach
+    noise_dof: int = 0  # degrees of freedom of ``noise_pN``: the baseline's points less its line's two
 
 
 def preprocess(
@@ -166,7 +167,7 @@ def preprocess(
         depth = depth - (corrected[k:] - corrected[k]) / float(spring_constant) * 1e-6  # pN / (N/m) = 1e-6 um
     keep = np.concatenate([[True], np.diff(t[k:]) > 0])
     curve = ForceCurve(t[k:][keep] - t[k], depth[keep], corrected[k:][keep], dict(meta or {}))
-    return Preprocessed(curve, float(slope), float(offset), noise, float(h[k]), n_approach - k)
+    return Preprocessed(curve, float(slope), float(offset), noise, float(h[k]), n_approach - k, n_base - 2)
 
 
 def load_afm(path, *, index=0, segment="approach", baseline_fraction=0.5, threshold=5.0) -> Preprocessed:

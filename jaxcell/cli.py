@@ -2,6 +2,7 @@
 
 import argparse
 import json
+import math
 import os
 import sys
 
@@ -315,6 +316,25 @@ def _fit_setup(args, curve):
     return model, values, free, probe_info
 
 
+def _interval_noise(choice: str, prep):
+    """``fit_least_squares``'s ``noise`` from ``--noise``: None (the residuals), the baseline's
+    (sigma, dof), or a number of pN taken as known."""
+    if choice == "residuals":
+        return None
+    if choice == "baseline":
+        if prep is None or prep.noise_dof < 1:
+            raise ValueError("--noise baseline needs an instrument file, whose baseline before contact measures the noise; "
+                             "a CSV has none (give the level in pN, --noise 12.5)")
+        return prep.noise_pN, prep.noise_dof
+    try:
+        sigma = float(choice)
+    except ValueError:
+        raise ValueError(f"--noise = {choice!r}; expected residuals, baseline or a noise level in pN > 0") from None
+    if not (math.isfinite(sigma) and sigma > 0):
+        raise ValueError(f"--noise = {choice!r}; a noise level must be a finite number of pN > 0")
+    return sigma, None
+
+
 def _cmd_fit(args) -> int:
     import numpy as np
 
@@ -323,16 +343,17 @@ def _cmd_fit(args) -> int:
 
     curve, prep = _load_curve(args.data, args)
     model, values, free, probe_info = _fit_setup(args, curve)
+    noise = _interval_noise(args.noise, prep)
     residuals = model.residuals(curve, values)
     bounds = {n: (None, None) for n in free if n in INSTRUMENT}  # offsets may be negative
     if args.starts > 1:
-        res = fit_multistart(residuals, values, free, starts=args.starts, method=args.method, bounds=bounds)
+        res = fit_multistart(residuals, values, free, starts=args.starts, method=args.method, bounds=bounds, noise=noise)
     else:
         from ._progress import progress_bar
 
         bar = progress_bar(unit="iteration", desc="fit") if args.method == "lm" else None  # optimistix runs jitted whole
         try:
-            res = fit_least_squares(residuals, values, free, method=args.method, bounds=bounds, throw=False, progress=bar)
+            res = fit_least_squares(residuals, values, free, method=args.method, bounds=bounds, throw=False, progress=bar, noise=noise)
         finally:
             if bar is not None:
                 bar.close()
@@ -648,6 +669,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fit_arguments(fit)
     fit.add_argument("--json", action="store_true", help="print one JSON object (params, stderr, ci95, rmse_pN, converged, ...)")
     fit.add_argument("--out", help="write data, fitted force and residual as CSV (atomically)")
+    fit.add_argument("--noise", default="residuals",
+                     help="the intervals' noise level: residuals (estimated from the fit, Student's t; default), baseline (an "
+                          "instrument file's scatter before contact, which is right only where the model fits to the noise), "
+                          "or a level in pN taken as known")
     fit.set_defaults(func=_cmd_fit)
 
     tra = sub.add_parser("transit", help="a cell carried by plasma flow through a capillary constriction (thesis Eq. 3.1)")

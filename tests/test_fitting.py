@@ -66,6 +66,7 @@ def test_real_jpk_files_load_and_preprocess():
             # indentation = height travelled - deflection: non-negative up to the deflection noise
             deflection_noise = r.noise_pN / c.meta["spring_constant_N_per_m"] * 1e-6
             assert c.depth_um.min() >= -5.0 * deflection_noise and c.depth_um.max() > 0.1
+            assert r.noise_dof > 10  # the baseline's points less its line's two
 
 
 def test_synthetic_recovery_of_maxwell_constants_with_intervals():
@@ -323,6 +324,19 @@ def test_cli_fit_prints_one_json_object_and_rejects_bad_files(tmp_path, capsys):
     assert len(err) == 1 and "missing column" in err[0] and "depth_um" in err[0]
     assert main(["fit", str(path), "--free", "E"]) == 2
     assert "'E' is not one of model maxwell's" in capsys.readouterr().err
+    # the noise level given (known): intervals at 1.96 sigma, whatever the residuals' scatter
+    args = ["fit", str(path), "--free", "G", "--fix", "mu=31,gamma=31", "--start", "G=150", "--refinement", "2", "--json"]
+    assert main(args + ["--noise", f"{2 * float(sigma)!r}"]) == 0
+    known = json.loads(capsys.readouterr().out)
+    assert known["interval_noise_pN"] == pytest.approx(2 * sigma, rel=1e-12)
+    assert known["interval_quantile"] == pytest.approx(1.959963984540054, rel=1e-12)
+    width = lambda o: np.log(o["ci95"]["G"][1] / o["ci95"]["G"][0])  # noqa: E731
+    ratio = (2 * sigma * 1.959963984540054) / (out["interval_noise_pN"] * out["interval_quantile"])
+    assert width(known) / width(out) == pytest.approx(ratio, rel=1e-6)
+    for bad, words in (("baseline", "needs an instrument file"), ("-3", "finite number of pN > 0"), ("loud", "expected residuals")):
+        assert main(args + ["--noise", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0] and "--noise" in err[0]
 
 
 @pytest.mark.skipif(not os.path.isdir(DATA), reason="../shared/data is absent (real instrument files are not in the repository)")
