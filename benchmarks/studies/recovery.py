@@ -6,6 +6,7 @@
     python benchmarks/studies/recovery.py refit [SEED ...]  # are stored fits optima? refit from them and from the truth
     python benchmarks/studies/recovery.py linear         # the stored fits against the linearised estimator
     python benchmarks/studies/recovery.py corrected [N]  # refinement-5 data, mesh-corrected fits, baseline noise
+    python benchmarks/studies/recovery.py convergence    # the cycle's force on meshes 2-4 against refinement 5
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -316,6 +317,38 @@ def corrected(n=20, G=185.0, mu=31.0):
     print(json.dumps(summary), flush=True)
 
 
+def convergence(G=185.0, mu=31.0):
+    """The force over the study's cycle at the truth on meshes 2-4 and probe steps 0.04-0.01 um
+    against the refinement-5 curve of ``corrected`` (RMS and largest differences, pN), and the
+    differences between successive refinements: whether the data's mesh is converged enough
+    for the mesh bias of the fits to go. Saved to ``recovery_convergence.json``."""
+    state = _load(os.path.join(HERE, "results", "recovery_corrected.json"))
+    if not state:
+        sys.exit("recovery.py convergence: run 'corrected' first (it makes the refinement-5 curve)")
+    fine = np.asarray(state["truth_force_pN"])
+    curve, values = _cycle(), {"G": G, "mu": mu, "gamma": 31.0}
+    path = os.path.join(HERE, "results", "recovery_convergence.json")
+    out = _load(path) or {"reference": "refinement 5, 0.01 um", "peak_pN": float(fine.max()), "runs": []}
+    done = {(r["refinement"], r["max_depth_step"]) for r in out["runs"]}
+    for ref, step in ((2, 0.04), (3, 0.04), (3, 0.02), (3, 0.01), (4, 0.02), (4, 0.01)):
+        if (ref, step) in done:
+            continue
+        t0 = time.perf_counter()
+        force = np.asarray(IndentationModel("maxwell", refinement=ref, max_depth_step=step).simulator(curve, values)(values))
+        d = force - fine
+        out["runs"].append({"refinement": ref, "max_depth_step": step, "force_pN": force.tolist(),
+                            "rms_vs_reference_pN": float(np.sqrt(np.mean(d**2))), "max_vs_reference_pN": float(np.abs(d).max()),
+                            "wall_s": time.perf_counter() - t0})
+        _save(path, out)
+        print(json.dumps({k: v for k, v in out["runs"][-1].items() if k != "force_pN"}), flush=True)
+    by = {(r["refinement"], r["max_depth_step"]): np.asarray(r["force_pN"]) for r in out["runs"]}
+    by[(5, 0.01)] = fine
+    out["successive_rms_pN"] = {f"{a} -> {b}": float(np.sqrt(np.mean((by[(a, s)] - by[(b, s2)]) ** 2)))
+                                for a, s, b, s2 in ((2, 0.04, 3, 0.04), (3, 0.02, 4, 0.02), (4, 0.01, 5, 0.01))}
+    _save(path, out)
+    print(json.dumps(out["successive_rms_pN"]), flush=True)
+
+
 def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
     """Cases 2 and 3 of Table IV (case 1 is the seeds study): the whole cycle with G and mu free
     and the downstroke with tau held, from finer-mesh data; ``downstroke_free`` adds the
@@ -370,5 +403,7 @@ if __name__ == "__main__":
         linear()
     elif what == "corrected":
         corrected(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
+    elif what == "convergence":
+        convergence()
     else:
-        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear or corrected")
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear, corrected or convergence")
