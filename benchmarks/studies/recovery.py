@@ -321,7 +321,8 @@ def convergence(G=185.0, mu=31.0):
     """The force over the study's cycle at the truth on meshes 2-4 and probe steps 0.04-0.01 um
     against the refinement-5 curve of ``corrected`` (RMS and largest differences, pN), and the
     differences between successive refinements: whether the data's mesh is converged enough
-    for the mesh bias of the fits to go. Saved to ``recovery_convergence.json``."""
+    for the mesh bias of the fits to go; and refinement 3 with other mesh gradings. Saved to
+    ``recovery_convergence.json``."""
     state = _load(os.path.join(HERE, "results", "recovery_corrected.json"))
     if not state:
         sys.exit("recovery.py convergence: run 'corrected' first (it makes the refinement-5 curve)")
@@ -341,6 +342,28 @@ def convergence(G=185.0, mu=31.0):
                             "wall_s": time.perf_counter() - t0})
         _save(path, out)
         print(json.dumps({k: v for k, v in out["runs"][-1].items() if k != "force_pN"}), flush=True)
+    # refinement 3 with other gradings of the surface mesh towards the pole (indentation_problem's
+    # pole_grading, default 4) and along the surface (surface_grading, default 2)
+    import functools
+
+    import fitting.model as fm
+
+    original = fm.indentation_problem
+    out.setdefault("gradings", [])
+    done = {(r["pole_grading"], r["surface_grading"]) for r in out["gradings"]}
+    try:
+        for pole, surface in ((1.0, 2.0), (2.0, 2.0), (3.0, 2.0), (8.0, 2.0), (2.0, 1.0), (4.0, 4.0), (8.0, 4.0)):
+            if (pole, surface) in done:
+                continue
+            fm.indentation_problem = functools.partial(original, pole_grading=pole, surface_grading=surface)
+            force = np.asarray(IndentationModel("maxwell", refinement=3, max_depth_step=0.02).simulator(curve, values)(values))
+            d = force - fine
+            out["gradings"].append({"refinement": 3, "max_depth_step": 0.02, "pole_grading": pole, "surface_grading": surface,
+                                    "rms_vs_reference_pN": float(np.sqrt(np.mean(d**2))), "max_vs_reference_pN": float(np.abs(d).max())})
+            _save(path, out)
+            print(json.dumps(out["gradings"][-1]), flush=True)
+    finally:
+        fm.indentation_problem = original
     by = {(r["refinement"], r["max_depth_step"]): np.asarray(r["force_pN"]) for r in out["runs"]}
     by[(5, 0.01)] = fine
     out["successive_rms_pN"] = {f"{a} -> {b}": float(np.sqrt(np.mean((by[(a, s)] - by[(b, s2)]) ** 2)))
