@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcell import ParameterError
+from jaxcell._validate import check_integer
 from jaxcell.solvers.linear import run_compiled
 
 
@@ -296,9 +297,7 @@ def _check_noise(noise):
         raise ParameterError(f"noise = {noise!r}; expected None or (sigma, dof), sigma > 0 and dof an integer >= 1 or None") from None
     if not (isinstance(sigma, (int, float, np.floating, np.integer)) and np.isfinite(sigma) and sigma > 0):
         raise ParameterError(f"noise = {noise!r}: sigma = {sigma!r} must be a finite number > 0")
-    if dof is not None and not (isinstance(dof, (int, np.integer)) and dof >= 1):
-        raise ParameterError(f"noise = {noise!r}: dof = {dof!r} must be an integer >= 1, or None for a known level")
-    return float(sigma), (None if dof is None else int(dof))
+    return float(sigma), (None if dof is None else check_integer("noise dof", dof, 1))
 
 
 def _result(coords, theta, r, J, iterations, converged, message, noise=None) -> FitResult:

@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from fitting import CompiledResiduals, ForceCurve, fit_least_squares, fit_multistart
-from fitting.fit import t_quantile_95
+from fitting.fit import _NORMAL_95, t_quantile_95  # the normal quantile: records written before the intervals used Student's t
 from fitting.model import IndentationModel
 from jaxcell._atomic import write_text_atomic
 from jaxcell._config import enable_compilation_cache
@@ -70,7 +70,6 @@ def _record(res, truth, seed, fit, wall):
     return rec
 
 
-_NORMAL_95 = 1.959963984540054  # the quantile of records written before the intervals used Student's t
 
 
 def _log_sd(rec, k):
@@ -298,10 +297,8 @@ def corrected(n=20, G=185.0, mu=31.0):
         rec = _record(res, {"G": G, "mu": mu}, seed, "cycle, G and mu free, mesh-corrected, baseline noise", time.perf_counter() - t0)
         rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise, "legs": legs})
         # the same fit's intervals with the noise from its residuals (Student's t at m - 2 dof)
-        scale = res.noise * t_quantile_95(res.dof) / (noise[0] * res.interval_quantile)
-        rec["truth_in_ci95_residual_noise"] = all(
-            abs(np.log(t / res.values[k])) <= scale * 0.5 * (np.log(res.ci95[k][1]) - np.log(res.ci95[k][0]))
-            for k, t in (("G", G), ("mu", mu)))
+        residual_quantile = t_quantile_95(res.dof) * res.noise / noise[0]  # in units of the baseline-noise sd
+        rec["truth_in_ci95_residual_noise"] = all(_covers(rec, {"G": G, "mu": mu}, residual_quantile).values())
         records.append(rec)
         _save(path, state)
         print(json.dumps({k: v for k, v in rec.items() if k != "legs"}), flush=True)
