@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxcell import ParameterError
+from jaxcell._validate import check_positive
 from jaxcell.contact import AbstractObstacle
 from jaxcell.materials import maxwell, newtonian, prony, standard_solid
 from jaxcell.problems.indentation import (
@@ -117,7 +118,10 @@ class IndentationModel:
     """A cell on a substrate indented by ``probe`` (default: the thesis flat punch), on a mesh
     of ``refinement``, with the probe moving at most ``max_depth_step`` (um) per time step.
     With ``layer_thickness`` (um) the body is instead a layer bonded to a slide (a tissue
-    section; ``cell_radius`` unused, ``fine_size`` the element size under the probe)."""
+    section; ``cell_radius`` unused, ``fine_size`` the element size under the probe).
+    ``edge_size`` (um): a cell's mesh refined at a flat punch's rounded edge
+    (``indentation_problem``); the force converges with it at first order, and hardly
+    depends on ``refinement`` then (benchmarks/studies/recovery.py edge-convergence)."""
 
     model: str = "maxwell"
     probe: AbstractObstacle | None = None
@@ -131,11 +135,16 @@ class IndentationModel:
     extensions: tuple = ()
     adhesion_range: float = 0.2  # um, reach of the ``adhesion`` extension's cohesive zone
     adjoint: str = "forward"  # "reverse" (checkpointed) for jax.grad of a scalar loss
+    edge_size: float | None = None  # um, surface elements at a flat punch's edge (indentation_problem)
 
     def __post_init__(self):
         if self.model not in PARAMETERS:
             raise ParameterError(f"model = {self.model!r}; expected one of {sorted(PARAMETERS)}")
         _check_extensions(self.model, self.extensions)
+        if self.edge_size is not None:
+            if self.layer_thickness is not None:
+                raise ParameterError("edge_size refines a cell's mesh; a layer (layer_thickness) sets fine_size instead")
+            check_positive("edge_size", self.edge_size, unit="um")
         for ext in self.extensions:
             if not self.supports(ext):
                 raise ParameterError(f"extension {ext!r} needs a cell; a layer (layer_thickness) has none")
@@ -155,7 +164,8 @@ class IndentationModel:
         """The same model one mesh level finer (a cell: refinement + 1; a layer: half the
         element size under the probe) with half the probe step, for mesh corrections."""
         if self.layer_thickness is None:
-            return dataclasses.replace(self, refinement=self.refinement + 1, max_depth_step=0.5 * self.max_depth_step)
+            edge = None if self.edge_size is None else 0.5 * self.edge_size
+            return dataclasses.replace(self, refinement=self.refinement + 1, max_depth_step=0.5 * self.max_depth_step, edge_size=edge)
         return dataclasses.replace(self, fine_size=0.5 * self._layer_fine_size(curve), max_depth_step=0.5 * self.max_depth_step)
 
     def _layer_extent(self, curve: ForceCurve) -> float:
@@ -186,7 +196,7 @@ class IndentationModel:
         else:
             base = indentation_problem(
                 mat, tension=values["gamma"], cell_radius=float(values["cell_radius"]), probe=probe,
-                refinement=self.refinement, contact_smoothing=self.contact_smoothing, **sticky,
+                refinement=self.refinement, contact_smoothing=self.contact_smoothing, edge_size=self.edge_size, **sticky,
             )
         probe_index = base.probe_index
         times = jnp.asarray(curve.time_s - curve.time_s[0])

@@ -124,6 +124,54 @@ def test_half_disc_jacobians_positive(ref, g, p):
     assert quality_report(m).min_jacobian_ratio > 0.2
 
 
+# ---------------------------------------------------------------------- focused surface band
+
+
+@pytest.mark.parametrize("ref,size", [(2, 0.1), (3, 0.05), (4, 0.1)])
+def test_half_disc_surface_focus_sizes_conforming_and_exact(ref, size):
+    """The upper surface's elements are at most ``size`` long between the given radii,
+    neighbours differ by at most FOCUS_GROWTH (+1% for the chord/arc difference), the lower
+    surface is the mirror image, and the mesh is conforming with exact surface nodes and
+    positive Jacobians."""
+    from jaxcell.mesh.structured import FOCUS_GROWTH
+
+    radius, lo, hi = 4.0, 0.7, 1.3
+    m = half_disc(radius, ref, surface_focus=(lo, hi, size))
+    _check_conforming(m)
+    s = m.nodes[m.nodes_tagged("surface")]
+    assert np.max(np.abs(np.hypot(s[:, 0], s[:, 1]) / radius - 1.0)) < 1e-13
+    assert element_jacobians(m, 3).min() > 0 and nodal_jacobians(m).min() > 0
+    e = m.nodes[m.edges_tagged("surface")]
+    chord = np.linalg.norm(e[:, 2] - e[:, 0], axis=1)
+    top = (e[:, 0, 1] > 0) & (e[:, 0, 0] < radius * math.sqrt(0.5) - 1e-9)  # the upper polar block
+    inside = top & (np.minimum(e[:, 0, 0], e[:, 2, 0]) >= lo - 1e-12) & (np.maximum(e[:, 0, 0], e[:, 2, 0]) <= hi + 1e-12)
+    assert inside.sum() >= (hi - lo) / size - 1
+    # the band is split evenly into ceil(arc / size) elements: at most size, more than size * (1 - size / arc)
+    arc = radius * (math.asin(hi / radius) - math.asin(lo / radius))
+    assert np.all(chord[inside] <= size * (1 + 1e-9)) and np.all(chord[inside] > size * (1 - size / arc) * 0.999)
+    c = chord[top]
+    assert np.max(np.maximum(c[1:] / c[:-1], c[:-1] / c[1:])) <= FOCUS_GROWTH * 1.01
+    # mirror image: the node set is symmetric about z = 0
+    key = lambda x: {tuple(v) for v in np.round(x / 1e-9).astype(np.int64)}
+    assert key(m.nodes) == key(m.nodes * np.array([1.0, -1.0]))
+    # the geometry is no worse than the unfocused mesh's (its coarsest arcs set the error)
+    exact = np.array([np.pi * radius**2 / 2, 4 / 3 * np.pi * radius**3])
+    err = np.abs(np.array(area_and_volume(m)) / exact - 1)
+    err0 = np.abs(np.array(area_and_volume(half_disc(radius, ref))) / exact - 1)
+    assert np.all(err <= 1.01 * err0), (err, err0)
+
+
+def test_half_disc_surface_focus_bad_input():
+    with pytest.raises(ParameterError, match="surface_focus r_hi"):
+        half_disc(4.0, 3, surface_focus=(0.7, 3.5, 0.05))  # beyond the polar block, r <= R / sqrt 2
+    with pytest.raises(ParameterError, match="surface_focus size"):
+        half_disc(4.0, 3, surface_focus=(0.7, 1.3, 0.0))
+    with pytest.raises(ParameterError, match="three numbers"):
+        half_disc(4.0, 3, surface_focus=(0.7, 1.3))
+    with pytest.raises(ParameterError, match="pole_grading"):
+        half_disc(4.0, 3, pole_grading=4.0, surface_focus=(0.7, 1.3, 0.05))
+
+
 def test_boundary_ccw():
     for m in (half_disc(1.5, 2), rectangle(2.0, 1.0, 3, 2, r0=0.5, z0=-1.0)):
         e = m.boundary_edges

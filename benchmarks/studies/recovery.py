@@ -7,6 +7,8 @@
     python benchmarks/studies/recovery.py linear         # the stored fits against the linearised estimator
     python benchmarks/studies/recovery.py corrected [N]  # refinement-5 data, mesh-corrected fits, baseline noise
     python benchmarks/studies/recovery.py convergence    # the cycle's force on meshes 2-4 against refinement 5
+    python benchmarks/studies/recovery.py edge-convergence  # the same on meshes refined at the punch's edge
+    python benchmarks/studies/recovery.py focused [N]    # ``corrected`` with edge-refined meshes
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -252,22 +254,48 @@ def corrected(n=20, G=185.0, mu=31.0):
     intervals use the noise level of a baseline before contact (``_baseline_noise``, Student's
     t at its 98 dof). Each record also counts the intervals with the noise estimated from the
     fit's residuals instead. Saved after every seed to ``recovery_corrected.json``."""
+    _corrected_fits("recovery_corrected.json", FINE_DATA_MODEL, CORRECTION_MODEL, n, G, mu,
+                    "cycle, G and mu free, mesh-corrected, baseline noise")
+
+
+def focused(n=20, G=185.0, mu=31.0):
+    """``corrected`` with meshes refined at the punch's edge (``indentation_problem``'s
+    ``edge_size``; ``edge_convergence`` says how far they are converged): data on
+    ``EDGE_DATA_MODEL``, fits at refinement 3 corrected by ``EDGE_CORRECTION_MODEL``, the same
+    noise draws and baseline noise. Saved after every seed to ``recovery_focused.json``."""
+    # the data curve is edge_convergence's run on the same mesh when that is stored
+    key = (EDGE_DATA_MODEL.refinement, EDGE_DATA_MODEL.edge_size, EDGE_DATA_MODEL.max_depth_step)
+    runs = (_load(os.path.join(HERE, "results", "recovery_edge_convergence.json")) or {"runs": []})["runs"]
+    stored = [r for r in runs if (r["refinement"], r["edge_size_um"], r["max_depth_step"]) == key]
+    _corrected_fits("recovery_focused.json", EDGE_DATA_MODEL, EDGE_CORRECTION_MODEL, n, G, mu,
+                    "cycle, G and mu free, corrected from the edge-refined mesh, baseline noise",
+                    truth=(stored[0]["force_pN"], stored[0]["wall_s"]) if stored else None)
+
+
+def _model_label(model) -> dict:
+    return {"refinement": model.refinement, "edge_size_um": model.edge_size, "max_depth_step_um": model.max_depth_step}
+
+
+def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=None):
     import jax
     import jax.numpy as jnp
 
-    path = os.path.join(HERE, "results", "recovery_corrected.json")
+    path = os.path.join(HERE, "results", name)
     state = _load(path) or {}
     curve = _cycle()
     values = {"G": G, "mu": mu, "gamma": 31.0}
     if "truth_force_pN" not in state:
         t0 = time.perf_counter()
-        truth = np.asarray(FINE_DATA_MODEL.simulator(curve, values)(values))
-        state = {"truth_force_pN": truth.tolist(), "truth_wall_s": time.perf_counter() - t0, "seeds": []}
+        if truth is None:
+            truth = (np.asarray(data_model.simulator(curve, values)(values)).tolist(), time.perf_counter() - t0)
+        state = {"data_model": _model_label(data_model), "correction_model": _model_label(correction_model),
+                 "fit_model": _model_label(FIT_MODEL), "truth_force_pN": list(truth[0]),
+                 "truth_wall_s": truth[1], "seeds": []}
         _save(path, state)
-        print(f"refinement-5 data: {state['truth_wall_s']:.0f} s", flush=True)
+        print(f"data ({state['data_model']}): {state['truth_wall_s']:.0f} s", flush=True)
     truth = np.asarray(state["truth_force_pN"])
     start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
-    fine = jax.jit(CORRECTION_MODEL.simulator(curve, start))
+    fine = jax.jit(correction_model.simulator(curve, start))
     coarse = jax.jit(FIT_MODEL.simulator(curve, start))
     records = state["seeds"]
     if records:
@@ -294,7 +322,7 @@ def corrected(n=20, G=185.0, mu=31.0):
             point = dict(res.values)
             if moved < RETAKE_TOL:
                 break
-        rec = _record(res, {"G": G, "mu": mu}, seed, "cycle, G and mu free, mesh-corrected, baseline noise", time.perf_counter() - t0)
+        rec = _record(res, {"G": G, "mu": mu}, seed, label, time.perf_counter() - t0)
         rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise, "legs": legs})
         # the same fit's intervals with the noise from its residuals (Student's t at m - 2 dof)
         residual_quantile = t_quantile_95(res.dof) * res.noise / noise[0]  # in units of the baseline-noise sd
@@ -369,6 +397,49 @@ def convergence(G=185.0, mu=31.0):
     print(json.dumps(out["successive_rms_pN"]), flush=True)
 
 
+#: the edge-refined meshes (``indentation_problem``'s ``edge_size``, um): the cycle's force
+#: depends on the surface elements at the punch's rounded edge (0.15 um radius), hardly on the
+#: bulk refinement (``edge_convergence``)
+EDGE_RUNS = ((3, 0.1, 0.04), (3, 0.05, 0.04), (2, 0.1, 0.04), (3, 0.025, 0.04), (2, 0.2, 0.04), (3, 0.05, 0.02))
+EDGE_DATA_MODEL = IndentationModel("maxwell", refinement=3, edge_size=0.025, max_depth_step=0.04)
+EDGE_CORRECTION_MODEL = IndentationModel("maxwell", refinement=2, edge_size=0.1, max_depth_step=0.04)
+
+
+def edge_convergence(G=185.0, mu=31.0):
+    """The force over the study's cycle at the truth on edge-refined meshes (``EDGE_RUNS``:
+    refinement, edge size, probe step): RMS differences from the finest edge (0.025 um) and
+    from the refinement-5 curve of ``corrected``, the differences between successive halvings
+    of the edge size and their observed order. Saved to ``recovery_edge_convergence.json``."""
+    curve, values = _cycle(), {"G": G, "mu": mu, "gamma": 31.0}
+    path = os.path.join(HERE, "results", "recovery_edge_convergence.json")
+    out = _load(path) or {"runs": []}
+    done = {(r["refinement"], r["edge_size_um"], r["max_depth_step"]) for r in out["runs"]}
+    for ref, h, step in EDGE_RUNS:
+        if (ref, h, step) in done:
+            continue
+        t0 = time.perf_counter()
+        force = np.asarray(IndentationModel("maxwell", refinement=ref, edge_size=h, max_depth_step=step).simulator(curve, values)(values))
+        out["runs"].append({"refinement": ref, "edge_size_um": h, "max_depth_step": step, "force_pN": force.tolist(),
+                            "wall_s": time.perf_counter() - t0})
+        _save(path, out)
+        print(json.dumps({k: v for k, v in out["runs"][-1].items() if k != "force_pN"}), flush=True)
+    by = {(r["refinement"], r["edge_size_um"], r["max_depth_step"]): np.asarray(r["force_pN"]) for r in out["runs"]}
+    rms = lambda a, b: float(np.sqrt(np.mean((a - b) ** 2)))
+    finest = by[(3, 0.025, 0.04)]
+    ref5 = _load(os.path.join(HERE, "results", "recovery_corrected.json")).get("truth_force_pN")
+    for r in out["runs"]:
+        f = np.asarray(r["force_pN"])
+        r["rms_vs_edge_0.025_pN"] = rms(f, finest)
+        if ref5 is not None:
+            r["rms_vs_refinement_5_pN"] = rms(f, np.asarray(ref5))
+    d = [rms(by[(3, 0.1, 0.04)], by[(3, 0.05, 0.04)]), rms(by[(3, 0.05, 0.04)], finest)]
+    out["successive_rms_pN"] = {"edge 0.1 -> 0.05": d[0], "edge 0.05 -> 0.025": d[1], "observed_order": float(np.log2(d[0] / d[1]))}
+    out["bulk_refinement_rms_pN"] = {"edge 0.1, refinement 2 -> 3": rms(by[(2, 0.1, 0.04)], by[(3, 0.1, 0.04)])}
+    out["probe_step_rms_pN"] = {"refinement 3, edge 0.05, 0.04 -> 0.02 um": rms(by[(3, 0.05, 0.04)], by[(3, 0.05, 0.02)])}
+    _save(path, out)
+    print(json.dumps({k: out[k] for k in ("successive_rms_pN", "bulk_refinement_rms_pN", "probe_step_rms_pN")}), flush=True)
+
+
 def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
     """Cases 2 and 3 of Table IV (case 1 is the seeds study): the whole cycle with G and mu free
     and the downstroke with tau held, from finer-mesh data; ``downstroke_free`` adds the
@@ -425,5 +496,10 @@ if __name__ == "__main__":
         corrected(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
     elif what == "convergence":
         convergence()
+    elif what == "edge-convergence":
+        edge_convergence()
+    elif what == "focused":
+        focused(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
     else:
-        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear, corrected or convergence")
+        sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear, corrected, "
+                 "convergence, edge-convergence or focused")

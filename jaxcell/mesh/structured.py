@@ -324,12 +324,62 @@ def _arc(theta0: float, theta1: float, p0, p1, t: np.ndarray) -> np.ndarray:
     return x
 
 
+FOCUS_GROWTH = 1.3  # largest size ratio of neighbouring elements around a focused band
+
+
+def _grown(length: float, first: float, cap: float, growth: float = FOCUS_GROWTH) -> np.ndarray:
+    """Widths filling ``length`` exactly, starting near ``first`` and growing by at most
+    ``growth`` per element up to ``cap`` (all scaled by one common factor)."""
+    if length <= 0.0:
+        return np.zeros(0)
+    w, total = [], 0.0
+    while total < length * (1.0 - 1e-9):
+        w.append(min(cap, first * growth ** len(w)))
+        total += w[-1]
+    w = np.asarray(w)
+    if len(w) > 1 and total - length > 0.5 * w[-1]:
+        w = w[:-1]  # drop the overshooting element rather than squeezing all by more than a half
+    return w * (length / w.sum())
+
+
+def _focused_edges(t_lo: float, t_hi: float, fine: float, coarse: float) -> np.ndarray:
+    """Element boundaries on [0, 1]: widths ``fine`` over [t_lo, t_hi], growing geometrically
+    (``FOCUS_GROWTH``) on both sides up to ``coarse``."""
+    k = max(1, math.ceil((t_hi - t_lo) / fine - 1e-9))
+    band = np.full(k, (t_hi - t_lo) / k)
+    below = _grown(t_lo, band[0] * FOCUS_GROWTH, coarse)[::-1]
+    above = _grown(1.0 - t_hi, band[-1] * FOCUS_GROWTH, coarse)
+    t = np.concatenate([[0.0], np.cumsum(np.concatenate([below, band, above]))])
+    t[-1] = 1.0
+    return t
+
+
+def _surface_layers(thickness: float, outer: float) -> tuple[int, float]:
+    """Radial layers and their grading (innermost / outermost) so that the outermost layer is
+    about ``outer`` thick (unit-radius lengths) and neighbours differ by ``FOCUS_GROWTH``."""
+    q = FOCUS_GROWTH
+    m = max(1, math.ceil(math.log(1.0 + thickness * (q - 1.0) / outer) / math.log(q) - 1e-9))
+    return m, q ** (m - 1)
+
+
 @lru_cache(maxsize=64)
-def _unit_half_disc(n: int, m: int, g: float, p: float):
-    """Unit-radius half disc: nodes, elements, boundary edges, tags (read-only arrays)."""
+def _unit_half_disc(n: int, m: int, g: float, p: float, focus: tuple | None = None):
+    """Unit-radius half disc: nodes, elements, boundary edges, tags (read-only arrays).
+
+    ``focus`` (t_lo, t_hi, fine): the polar arcs' element boundaries in their parameter t
+    (angle from the pole over 45 degrees) are ``fine`` wide over [t_lo, t_hi]; the inner block
+    has as many elements in r, uniform.
+    """
     s = INNER_FRACTION
     c = math.sqrt(0.5)
-    tr = _q9_params(_geometric(n, p, fine_at_start=True))  # inner r, fine at the axis
+    if focus is None:
+        t_arc = _geometric(n, p, fine_at_start=True)  # fine at the axis
+        t_inner = t_arc
+    else:
+        t_arc = _focused_edges(*focus, coarse=1.0 / n)
+        t_inner = np.linspace(0.0, 1.0, t_arc.size)  # the widest inner elements for the count
+    tr = _q9_params(t_inner)  # inner r
+    ta = _q9_params(t_arc)  # along the polar arcs
     tz = _q9_params(np.linspace(0.0, 1.0, 2 * n + 1))  # inner z, uniform
     tw = _q9_params(_geometric(m, g, fine_at_start=False))  # radial, fine at the surface
 
@@ -352,7 +402,7 @@ def _unit_half_disc(n: int, m: int, g: float, p: float):
     arc_right = _arc(-math.pi / 4, math.pi / 4, (c, -c), (c, c), tz)
     right = _coons(diag_bot, diag_top, inner_right, arc_right, tw, tz)
     # top block: u = along r from the axis, v = radial (upwards); arc from the pole to 45 deg
-    arc_top = _arc(math.pi / 2, math.pi / 4, (0.0, 1.0), (c, c), tr)
+    arc_top = _arc(math.pi / 2, math.pi / 4, (0.0, 1.0), (c, c), ta)
     top = _coons(inner_top, arc_top, axis_top, diag_top, tr, tw)
     # bottom block: mirror of the top block, v reversed to stay counter-clockwise
     bottom = top[:, ::-1] * np.array([1.0, -1.0])
@@ -371,7 +421,8 @@ def _unit_half_disc(n: int, m: int, g: float, p: float):
 
 
 def half_disc(radius: float, refinement: int = 3, radial_layers: int | None = None,
-              surface_grading: float = 1.0, pole_grading: float = 1.0) -> Mesh:
+              surface_grading: float = 1.0, pole_grading: float = 1.0,
+              surface_focus: tuple | None = None) -> Mesh:
     """Q9 mesh of the meridian half-section {r >= 0, r^2 + z^2 <= radius^2} of a sphere, um.
 
     Inner block [0, s] x [-s, s] (s = 0.45 radius) with n = 2**(refinement-1) elements in r and
@@ -381,17 +432,56 @@ def half_disc(radius: float, refinement: int = 3, radial_layers: int | None = No
     at the axis, refining the poles). Nodes are exactly ``radius`` times the unit-radius nodes,
     with a topology fixed by (refinement, radial_layers). Tags: "surface" (the arc, chained from
     the south pole (0, -radius) to the north pole) and "axis" (r = 0).
+
+    ``surface_focus`` (r_lo, r_hi, size), um: local refinement where a probe's edge meets the
+    cell. Surface elements (Q9 sides) are at most ``size`` long (the band split evenly) between the radii r_lo and r_hi of the
+    upper surface (0 <= r_lo < r_hi <= radius / sqrt 2), and their sizes grow by at most
+    ``FOCUS_GROWTH`` per element on both sides up to the refinement's own; the lower surface is
+    its mirror image. The radial layers are graded so that the outermost is about 2 ``size``
+    thick, or 1/8 of the side block's tangential size if that is more (``radial_layers`` and
+    ``surface_grading`` are then chosen, not given), and
+    ``pole_grading`` must be 1.
     """
     check_positive("radius", radius, unit="um")
     refinement = check_integer("refinement", refinement, 1)
     n = 2 ** (refinement - 1)
-    m = _default_layers(n) if radial_layers is None else check_integer("radial_layers", radial_layers, 1)
-    g = float(check_range("surface_grading", surface_grading, 1.0))
-    p = float(check_range("pole_grading", pole_grading, 1.0))
-    nodes, elements, edges, tags = _unit_half_disc(n, m, g, p)
+    focus = None
+    if surface_focus is not None:
+        focus = _unit_focus(float(radius), surface_focus)
+        if radial_layers is not None or surface_grading != 1.0 or pole_grading != 1.0:
+            raise ParameterError(
+                "surface_focus sets the radial layers and the grading itself: leave radial_layers, "
+                f"surface_grading and pole_grading at their defaults (got {radial_layers}, {surface_grading}, {pole_grading})"
+            )
+        # the outermost layer is also at least 1/8 of the side block's tangential size (its
+        # elements' aspect ratio stays below about 8 wherever the surface is not focused)
+        outer = max(2.0 * float(surface_focus[2]) / float(radius), (math.pi / 4.0) / n / 8.0)
+        m, g = _surface_layers(1.0 - INNER_FRACTION, outer)
+        m = max(m, _default_layers(n))
+        p = 1.0
+    else:
+        m = _default_layers(n) if radial_layers is None else check_integer("radial_layers", radial_layers, 1)
+        g = float(check_range("surface_grading", surface_grading, 1.0))
+        p = float(check_range("pole_grading", pole_grading, 1.0))
+    nodes, elements, edges, tags = _unit_half_disc(n, m, g, p, focus)
     mesh = Mesh(float(radius) * nodes, elements, edges, tags, ("surface", "axis"))
     check_quality(mesh)
     return mesh
+
+
+def _unit_focus(radius: float, surface_focus) -> tuple:
+    """(t_lo, t_hi, fine) on the unit polar arc for ``half_disc``'s ``surface_focus`` (um)."""
+    try:
+        r_lo, r_hi, size = (float(v) for v in surface_focus)
+    except (TypeError, ValueError):
+        raise ParameterError(f"surface_focus = {surface_focus!r}; expected three numbers (r_lo, r_hi, size) in um") from None
+    r_max = radius * math.sqrt(0.5)
+    check_range("surface_focus r_lo", r_lo, 0.0, r_max, high_open=True, unit="um")
+    check_range("surface_focus r_hi", r_hi, r_lo, r_max, low_open=True, unit="um")
+    arc = radius * math.pi / 4.0  # arc length of the polar block, um
+    check_range("surface_focus size", size, 0.0, arc, low_open=True, unit="um")
+    t_of = lambda r: math.asin(r / radius) / (math.pi / 4.0)
+    return (t_of(r_lo), t_of(r_hi), size / arc)
 
 
 # ----------------------------------------------------------------------------------------------

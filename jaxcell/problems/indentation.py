@@ -58,6 +58,22 @@ def _sharpest_radius(probe) -> float:
     return 0.1
 
 
+def edge_band(probe: AbstractObstacle, cell_radius: float) -> tuple[float, float]:
+    """Reference radii (um) of the upper surface that meet a flat punch's rounded edge over
+    indentations of about its radius: from two corner radii inside the edge's start to two
+    beyond the punch's radius (the surface moves radially by a few hundredths of a um there),
+    clipped to the polar block of ``half_disc`` (r <= cell_radius / sqrt 2)."""
+    if not isinstance(probe, FlatPunch) or float(probe.corner_radius) <= 0.0:
+        raise ParameterError(f"edge_size refines around a flat punch's rounded edge; the probe is {type(probe).__name__}"
+                             + ("" if not isinstance(probe, FlatPunch) else " with corner_radius = 0"))
+    a, rc = float(probe.radius), float(probe.corner_radius)
+    r_max = float(cell_radius) * float(np.sqrt(0.5))
+    lo, hi = max(0.0, a - 3.0 * rc), min(r_max, a + 2.0 * rc)
+    if not hi > lo:
+        raise ParameterError(f"the flat punch's edge (radius {a:g} um) lies beyond the cell's polar region (r <= {r_max:.3g} um)")
+    return lo, hi
+
+
 def indentation_problem(
     material: AbstractMaterial,
     *,
@@ -73,6 +89,7 @@ def indentation_problem(
     adhesion: float | None = None,
     adhesion_range: float = 0.2,
     tension_law: str = "isotropic",
+    edge_size: float | None = None,
 ) -> Indentation:
     """A cell of ``cell_radius`` (um) on a substrate at z = -R, the probe touching its top pole
     at z = +R and moving down by the load (um). The bottom pole is held in z: it is the first
@@ -84,9 +101,17 @@ def indentation_problem(
     ``adhesion``: work of adhesion (pN/um) between the probe and the cell, released over gaps
     up to ``adhesion_range`` (um; ``StaticProblem.build``); None: no adhesion term.
     ``tension_law``: how the cortical tension acts (``forms.edge_tension_energy``).
+    ``edge_size`` (um): surface elements of this size where a flat punch's rounded edge meets
+    the cell (``edge_band``; ``half_disc``'s ``surface_focus``, which then sets the grading
+    itself); None: the refinement's own mesh, graded by ``pole_grading`` and ``surface_grading``.
     """
     check_positive("cell_radius", cell_radius, unit="um")
     probe = flat_punch() if probe is None else probe
+    if edge_size is not None:
+        if mesh is not None:
+            raise ParameterError("give either mesh or edge_size, not both: edge_size builds the mesh")
+        check_positive("edge_size", edge_size, unit="um")
+        mesh = half_disc(cell_radius, refinement=refinement, surface_focus=(*edge_band(probe, cell_radius), edge_size))
     if mesh is None:
         mesh = half_disc(cell_radius, refinement=refinement, pole_grading=pole_grading, surface_grading=surface_grading)
     R = float(np.max(mesh.nodes[:, 1]))
