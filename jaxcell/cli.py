@@ -311,7 +311,8 @@ def _fit_setup(args, curve):
             raise ValueError(f"{name} = {v} must be {'>= 0' if name == 'gamma' and name not in free else '> 0'}")
     probe, probe_info = _probe_from(args, curve.meta)
     model = IndentationModel(
-        args.model, probe, refinement=args.refinement, layer_thickness=args.layer_thickness, max_depth_step=args.max_depth_step
+        args.model, probe, refinement=args.refinement, layer_thickness=args.layer_thickness, max_depth_step=args.max_depth_step,
+        edge_size=args.edge_size,
     )
     return model, values, free, probe_info
 
@@ -498,6 +499,8 @@ def _add_fit_arguments(parser, *, refinement=3, max_depth_step=0.02) -> None:
     parser.add_argument("--starts", type=_positive_int("starts"), default=1, help="multi-start: number of starting points (default 1)")
     parser.add_argument("--method", choices=("lm", "optimistix"), default="lm", help="Levenberg-Marquardt implementation (default lm)")
     parser.add_argument("--refinement", type=_positive_int("refinement"), default=refinement, help=f"mesh refinement level (default {refinement})")
+    parser.add_argument("--edge-size", type=_positive("edge size"), default=None,
+                        help="flat punch: surface elements of this size (um) at its rounded edge, e.g. 0.1 (default: the refinement's own mesh)")
 
 
 def _cmd_transit(args) -> int:

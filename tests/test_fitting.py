@@ -337,6 +337,14 @@ def test_cli_fit_prints_one_json_object_and_rejects_bad_files(tmp_path, capsys):
         assert main(args + ["--noise", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0] and "--noise" in err[0]
+    # --edge-size refines around a flat punch's edge; with a sphere it is refused in one line
+    assert main(args + ["--probe", "sphere", "--edge-size", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "edge_size refines around a flat punch" in err[0], err
+    with pytest.raises(SystemExit) as exc:
+        main(args + ["--edge-size", "-1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and len(err) == 1 and "edge size = -1 must be > 0" in err[0], err
 
 
 @pytest.mark.skipif(not os.path.isdir(DATA), reason="../shared/data is absent (real instrument files are not in the repository)")

@@ -173,3 +173,33 @@ def test_command_line_other_probes_and_a_hold(probe, capsys, tmp_path):
     assert np.all(np.diff(F[loading]) > 0)
     assert np.all(np.diff(F[holding]) < 0) and F[-1] < 0.8 * F[holding][0]
     assert data["stiffness_pN_per_um"] > 0
+
+
+@pytest.mark.slow
+def test_edge_refined_cycle_converges_at_first_order():
+    """The recovery study's cycle (thesis flat punch, 1 um at 5.1 um/s and back, Maxwell
+    185 Pa and 31 Pa s, gamma 31, 25 points) on refinement 2 refined at the punch's rounded
+    edge (``edge_size`` 0.2, 0.1 and 0.05 um): the RMS differences between successive halvings
+    fall at order 0.7-1.4 (first order, the contact edge's; on uniformly refined meshes the
+    differences stop falling beyond refinement 3, recovery.py convergence), and the bulk
+    refinement hardly matters once the edge is refined (refinement 3 at 0.1 um within 0.1 pN
+    of refinement 2, under a third of the 0.1 -> 0.05 difference). About 10 minutes."""
+    from fitting import ForceCurve
+    from fitting.model import IndentationModel
+
+    t = np.linspace(0.0, 2.0 / 5.1, 25)
+    depth = 1.0 - np.abs(5.1 * t - 1.0)
+    curve = ForceCurve(t, depth, np.zeros_like(t), {"probe": "flat", "speed_um_per_s": 5.1})
+    values = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
+
+    def force(ref, h):
+        return np.asarray(IndentationModel("maxwell", refinement=ref, edge_size=h, max_depth_step=0.04).simulator(curve, values)(values))
+
+    F = [force(2, h) for h in (0.2, 0.1, 0.05)]
+    d = [float(np.sqrt(np.mean((a - b) ** 2))) for a, b in zip(F[:-1], F[1:])]
+    order = np.log2(d[0] / d[1])
+    bulk = float(np.sqrt(np.mean((force(3, 0.1) - F[1]) ** 2)))
+    print("edge 0.2 -> 0.1 -> 0.05 um: RMS differences", np.round(d, 4), "pN, order", round(order, 3), "; refinement 2 -> 3 at 0.1 um:", round(bulk, 4))
+    assert 0.7 < order < 1.4
+    assert d[1] < 0.1 * 0.01 * F[1].max()  # below a tenth of the recovery study's noise (1% of the peak)
+    assert bulk < d[1] / 3.0

@@ -400,7 +400,7 @@ def convergence(G=185.0, mu=31.0):
 #: the edge-refined meshes (``indentation_problem``'s ``edge_size``, um): the cycle's force
 #: depends on the surface elements at the punch's rounded edge (0.15 um radius), hardly on the
 #: bulk refinement (``edge_convergence``)
-EDGE_RUNS = ((3, 0.1, 0.04), (3, 0.05, 0.04), (2, 0.1, 0.04), (3, 0.025, 0.04), (2, 0.2, 0.04), (3, 0.05, 0.02))
+EDGE_RUNS = ((3, 0.1, 0.04), (3, 0.05, 0.04), (2, 0.1, 0.04), (3, 0.025, 0.04))
 EDGE_DATA_MODEL = IndentationModel("maxwell", refinement=3, edge_size=0.025, max_depth_step=0.04)
 EDGE_CORRECTION_MODEL = IndentationModel("maxwell", refinement=2, edge_size=0.1, max_depth_step=0.04)
 
@@ -435,9 +435,10 @@ def edge_convergence(G=185.0, mu=31.0):
     d = [rms(by[(3, 0.1, 0.04)], by[(3, 0.05, 0.04)]), rms(by[(3, 0.05, 0.04)], finest)]
     out["successive_rms_pN"] = {"edge 0.1 -> 0.05": d[0], "edge 0.05 -> 0.025": d[1], "observed_order": float(np.log2(d[0] / d[1]))}
     out["bulk_refinement_rms_pN"] = {"edge 0.1, refinement 2 -> 3": rms(by[(2, 0.1, 0.04)], by[(3, 0.1, 0.04)])}
-    out["probe_step_rms_pN"] = {"refinement 3, edge 0.05, 0.04 -> 0.02 um": rms(by[(3, 0.05, 0.04)], by[(3, 0.05, 0.02)])}
     _save(path, out)
-    print(json.dumps({k: out[k] for k in ("successive_rms_pN", "bulk_refinement_rms_pN", "probe_step_rms_pN")}), flush=True)
+    print(json.dumps({k: out[k] for k in ("successive_rms_pN", "bulk_refinement_rms_pN")}), flush=True)
+    print(json.dumps({f"refinement {r['refinement']}, edge {r['edge_size_um']}": {"vs edge 0.025": round(r["rms_vs_edge_0.025_pN"], 4),
+                      "vs refinement 5": round(r.get("rms_vs_refinement_5_pN", float("nan")), 4)} for r in out["runs"]}), flush=True)
 
 
 def table_iv(cases=((625.0, 104.0), (1350.0, 225.0)), seed=1, downstroke_free=False):
