@@ -183,7 +183,9 @@ def test_edge_refined_cycle_converges_at_first_order():
     fall at order 0.7-1.4 (first order, the contact edge's; on uniformly refined meshes the
     differences stop falling beyond refinement 3, recovery.py convergence), and the bulk
     refinement hardly matters once the edge is refined (refinement 3 at 0.1 um within 0.1 pN
-    of refinement 2, under a third of the 0.1 -> 0.05 difference). About 10 minutes."""
+    of refinement 2, under a third of the 0.1 -> 0.05 difference). Measured: 0.510 and 0.200 pN,
+    order 1.35 (0.2 um is not yet asymptotic: refinement 3 from 0.1 to 0.025 um gives 1.005,
+    recovery.py edge-convergence), bulk 0.0068 pN. 42 minutes beside two studies."""
     from fitting import ForceCurve
     from fitting.model import IndentationModel
 
