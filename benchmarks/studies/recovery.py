@@ -345,17 +345,23 @@ def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=N
 
 def summary(name="recovery_focused.json", G=185.0, mu=31.0) -> dict:
     """The numbers a closing note quotes, recounted from a ``corrected`` or ``focused`` study's
-    stored seeds: the acceptance counts, the worst relative errors, the means and the
-    seed-to-seed spread against the intervals' standard deviations, and the median wall time."""
+    stored seeds: the acceptance counts (also the joint 95% region of G and mu), the worst
+    relative errors, the means and the seed-to-seed spread against the intervals' standard
+    deviations, and the median wall time."""
     records = _load(os.path.join(HERE, "results", name))["seeds"]
     truth = {"G": G, "mu": mu}
     vals = {k: np.array([r["values"][k] for r in records]) for k in truth}
     sd = {k: float(np.median([_log_sd(r, k) for r in records]) * truth[k]) for k in truth}
     misses = [r["seed"] for r in records if not (r["within_3pct"] and r["truth_in_ci95"])]
+    from scipy.stats import f
+
+    # the joint region with the noise level's own dof (the baseline's), 2 F(2, dof)
+    joint = sum(_in_joint_region(r, truth, 2.0 * f.ppf(0.95, 2, r["baseline_dof"])) for r in records)
     return {"study": name, "seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
             "within_3pct_and_truth_in_ci95": len(records) - len(misses), "misses": misses,
             "truth_in_ci95_per_parameter": {k: sum(r["ci95"][k][0] <= t <= r["ci95"][k][1] for r in records) for k, t in truth.items()},
             "within_3pct_and_truth_in_ci95_residual_noise": sum(r["within_3pct"] and r["truth_in_ci95_residual_noise"] for r in records),
+            "truth_in_joint_95_region": joint,
             "worst_rel_error_pct": {k: float(100 * np.max(np.abs(v / truth[k] - 1))) for k, v in vals.items()},
             "mean": {k: float(v.mean()) for k, v in vals.items()},
             "spread_sd": {k: float(v.std(ddof=1)) for k, v in vals.items()},
