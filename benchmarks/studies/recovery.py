@@ -9,7 +9,7 @@
     python benchmarks/studies/recovery.py convergence    # the cycle's force on meshes 2-4 against refinement 5
     python benchmarks/studies/recovery.py edge-convergence  # the same on meshes refined at the punch's edge
     python benchmarks/studies/recovery.py focused [N]    # ``corrected`` with edge-refined meshes
-    python benchmarks/studies/recovery.py summary [focused|corrected]  # a stored study's counts, errors, spread
+    python benchmarks/studies/recovery.py summary [focused|corrected] [N]  # a stored study's counts (seeds < N)
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -332,40 +332,39 @@ def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=N
         _save(path, state)
         print(json.dumps({k: v for k, v in rec.items() if k != "legs"}), flush=True)
         start.update({k: res.values[k] for k in ("G", "mu")})
-    ok = [r["within_3pct"] and r["truth_in_ci95"] for r in records]
-    summary = {"seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
-               "within_3pct_and_truth_in_ci95": sum(ok),
-               "truth_in_ci95_per_parameter": {k: sum(r["ci95"][k][0] <= t <= r["ci95"][k][1] for r in records)
-                                               for k, t in (("G", G), ("mu", mu))},
-               "within_3pct_and_truth_in_ci95_residual_noise": sum(r["within_3pct"] and r["truth_in_ci95_residual_noise"] for r in records)}
+    summary = _summary(records, G, mu)
     state["summary"] = summary
     _save(path, state)
     print(json.dumps(summary), flush=True)
 
 
-def summary(name="recovery_focused.json", G=185.0, mu=31.0) -> dict:
+def summary(name="recovery_focused.json", n=None, G=185.0, mu=31.0) -> dict:
     """The numbers a closing note quotes, recounted from a ``corrected`` or ``focused`` study's
-    stored seeds: the acceptance counts (also the joint 95% region of G and mu), the worst
-    relative errors, the means and the seed-to-seed spread against the intervals' standard
-    deviations, and the median wall time."""
-    records = _load(os.path.join(HERE, "results", name))["seeds"]
-    truth = {"G": G, "mu": mu}
-    vals = {k: np.array([r["values"][k] for r in records]) for k in truth}
-    sd = {k: float(np.median([_log_sd(r, k) for r in records]) * truth[k]) for k in truth}
-    misses = [r["seed"] for r in records if not (r["within_3pct"] and r["truth_in_ci95"])]
+    stored seeds (``_summary``), all of them or seeds 0 to ``n - 1``."""
+    records = [r for r in _load(os.path.join(HERE, "results", name))["seeds"] if n is None or r["seed"] < n]
+    return {"study": name, **_summary(records, G, mu)}
+
+
+def _summary(records, G, mu) -> dict:
+    """A ``corrected`` or ``focused`` study's acceptance counts (also the joint 95% region of G
+    and mu), worst relative errors, means and seed-to-seed spread against the intervals'
+    standard deviations, and median wall time."""
     from scipy.stats import f
 
+    truth = {"G": G, "mu": mu}
+    vals = {k: np.array([r["values"][k] for r in records]) for k in truth}
+    misses = [r["seed"] for r in records if not (r["within_3pct"] and r["truth_in_ci95"])]
     # the joint region with the noise level's own dof (the baseline's), 2 F(2, dof)
     joint = sum(_in_joint_region(r, truth, 2.0 * f.ppf(0.95, 2, r["baseline_dof"])) for r in records)
-    return {"study": name, "seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
+    return {"seeds": len(records), "within_3pct": sum(r["within_3pct"] for r in records),
             "within_3pct_and_truth_in_ci95": len(records) - len(misses), "misses": misses,
             "truth_in_ci95_per_parameter": {k: sum(r["ci95"][k][0] <= t <= r["ci95"][k][1] for r in records) for k, t in truth.items()},
             "within_3pct_and_truth_in_ci95_residual_noise": sum(r["within_3pct"] and r["truth_in_ci95_residual_noise"] for r in records),
             "truth_in_joint_95_region": joint,
             "worst_rel_error_pct": {k: float(100 * np.max(np.abs(v / truth[k] - 1))) for k, v in vals.items()},
             "mean": {k: float(v.mean()) for k, v in vals.items()},
-            "spread_sd": {k: float(v.std(ddof=1)) for k, v in vals.items()},
-            "laplace_sd_median": sd,
+            "spread_sd": {k: float(v.std(ddof=1)) if len(v) > 1 else None for k, v in vals.items()},
+            "laplace_sd_median": {k: float(np.median([_log_sd(r, k) for r in records]) * truth[k]) for k in truth},
             "median_wall_s": float(np.median([r["wall_s"] for r in records]))}
 
 
@@ -529,7 +528,8 @@ if __name__ == "__main__":
     elif what == "focused":
         focused(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
     elif what == "summary":
-        print(json.dumps(summary(f"recovery_{sys.argv[2] if len(sys.argv) > 2 else 'focused'}.json"), indent=1))
+        print(json.dumps(summary(f"recovery_{sys.argv[2] if len(sys.argv) > 2 else 'focused'}.json",
+                                 int(sys.argv[3]) if len(sys.argv) > 3 else None), indent=1))
     else:
         sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear, corrected, "
                  "convergence, edge-convergence, focused or summary")
