@@ -8,8 +8,8 @@
     python benchmarks/studies/recovery.py corrected [N]  # refinement-5 data, mesh-corrected fits, baseline noise
     python benchmarks/studies/recovery.py convergence    # the cycle's force on meshes 2-4 against refinement 5
     python benchmarks/studies/recovery.py edge-convergence  # the same on meshes refined at the punch's edge
-    python benchmarks/studies/recovery.py focused [N]    # ``corrected`` with edge-refined meshes
-    python benchmarks/studies/recovery.py summary [focused|corrected] [N]  # a stored study's counts (seeds < N)
+    python benchmarks/studies/recovery.py focused [N [FIRST]]  # ``corrected`` with edge-refined meshes, seeds FIRST..N-1
+    python benchmarks/studies/recovery.py summary [focused|corrected] [N [FIRST]]  # a stored study's counts (FIRST <= seed < N)
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -259,25 +259,26 @@ def corrected(n=20, G=185.0, mu=31.0):
                     "cycle, G and mu free, mesh-corrected, baseline noise")
 
 
-def focused(n=20, G=185.0, mu=31.0):
+def focused(n=20, G=185.0, mu=31.0, first=0):
     """``corrected`` with meshes refined at the punch's edge (``indentation_problem``'s
     ``edge_size``; ``edge_convergence`` says how far they are converged): data on
     ``EDGE_DATA_MODEL``, fits at refinement 3 corrected by ``EDGE_CORRECTION_MODEL``, the same
-    noise draws and baseline noise. Saved after every seed to ``recovery_focused.json``."""
+    noise draws and baseline noise, seeds ``first`` to ``n - 1``. Saved after every seed to
+    ``recovery_focused.json``."""
     # the data curve is edge_convergence's run on the same mesh when that is stored
     key = (EDGE_DATA_MODEL.refinement, EDGE_DATA_MODEL.edge_size, EDGE_DATA_MODEL.max_depth_step)
     runs = (_load(os.path.join(HERE, "results", "recovery_edge_convergence.json")) or {"runs": []})["runs"]
     stored = [r for r in runs if (r["refinement"], r["edge_size_um"], r["max_depth_step"]) == key]
     _corrected_fits("recovery_focused.json", EDGE_DATA_MODEL, EDGE_CORRECTION_MODEL, n, G, mu,
                     "cycle, G and mu free, corrected from the edge-refined mesh, baseline noise",
-                    truth=(stored[0]["force_pN"], stored[0]["wall_s"]) if stored else None)
+                    truth=(stored[0]["force_pN"], stored[0]["wall_s"]) if stored else None, first=first)
 
 
 def _model_label(model) -> dict:
     return {"refinement": model.refinement, "edge_size_um": model.edge_size, "max_depth_step_um": model.max_depth_step}
 
 
-def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=None):
+def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=None, first=0):
     import jax
     import jax.numpy as jnp
 
@@ -303,7 +304,7 @@ def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=N
         start.update({k: records[-1]["values"][k] for k in ("G", "mu")})
     done = {r["seed"] for r in records}
     sigma_true = NOISE * float(truth.max())
-    for seed in range(n):
+    for seed in range(first, n):
         if seed in done:
             continue
         data = _noisy(truth, curve, seed)
@@ -338,10 +339,11 @@ def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=N
     print(json.dumps(summary), flush=True)
 
 
-def summary(name="recovery_focused.json", n=None, G=185.0, mu=31.0) -> dict:
+def summary(name="recovery_focused.json", n=None, G=185.0, mu=31.0, first=0) -> dict:
     """The numbers a closing note quotes, recounted from a ``corrected`` or ``focused`` study's
-    stored seeds (``_summary``), all of them or seeds 0 to ``n - 1``."""
-    records = [r for r in _load(os.path.join(HERE, "results", name))["seeds"] if n is None or r["seed"] < n]
+    stored seeds (``_summary``), all of them or seeds ``first`` to ``n - 1``."""
+    records = [r for r in _load(os.path.join(HERE, "results", name))["seeds"]
+               if first <= r["seed"] and (n is None or r["seed"] < n)]
     return {"study": name, **_summary(records, G, mu)}
 
 
@@ -526,10 +528,11 @@ if __name__ == "__main__":
     elif what == "edge-convergence":
         edge_convergence()
     elif what == "focused":
-        focused(int(sys.argv[2]) if len(sys.argv) > 2 else 20)
+        focused(int(sys.argv[2]) if len(sys.argv) > 2 else 20, first=int(sys.argv[3]) if len(sys.argv) > 3 else 0)
     elif what == "summary":
         print(json.dumps(summary(f"recovery_{sys.argv[2] if len(sys.argv) > 2 else 'focused'}.json",
-                                 int(sys.argv[3]) if len(sys.argv) > 3 else None), indent=1))
+                                 int(sys.argv[3]) if len(sys.argv) > 3 else None,
+                                 first=int(sys.argv[4]) if len(sys.argv) > 4 else 0), indent=1))
     else:
         sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear, corrected, "
                  "convergence, edge-convergence, focused or summary")
