@@ -8,7 +8,6 @@ curve's (time, depth) points, and the force is reported at the curve's times.
 import dataclasses
 
 import equinox as eqx
-import equinox.internal as eqxi
 import jax.numpy as jnp
 import numpy as np
 
@@ -38,18 +37,11 @@ PARAMETERS = {
 #: ``force_drift`` (pN/s) x the time since the curve's first point; the probe feels a
 #: viscous drag ``drag`` (pN s/um) x its speed; the probe (or the cantilever, if its spring
 #: constant is off) gives way by ``compliance`` (um/pN) x the force it carries, so the cell is
-#: indented by the measured depth minus that. The force is the model's own (found by fixed-point
-#: iteration from the measured one, ``COMPLIANCE_ITERATIONS``), not the measured force: that one
-#: carries the instrument's noise, which would enter the depth and, through the cell's
-#: instantaneous stiffness, come back as extra force errors of the order of the noise.
+#: indented by the measured depth minus that. The force is the model's own (``indent``'s
+#: ``compliance``, solved within each time step), not the measured force: that one carries
+#: the instrument's noise, which would enter the depth and, through the cell's instantaneous
+#: stiffness, come back as extra force errors of the order of the noise.
 INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "force_drift": 0.0, "drag": 0.0, "compliance": 0.0}
-#: at most this many simulations per evaluation with a probe compliance, each on the depth
-#: corrected by a force relaxed from the previous ones (Aitken), until a simulation's force
-#: differs from the one it was given by less than ``COMPLIANCE_TOL`` of its peak; an
-#: evaluation that does not settle is a failed run. At c = 0 one run is made, and the
-#: derivative with respect to c uses the measured force in place of the model's (they agree
-#: where the model fits; elsewhere the first optimiser step in c is off in length, not sign).
-COMPLIANCE_ITERATIONS, COMPLIANCE_TOL = 12, 1e-6
 
 
 #: Extensions of the Maxwell cell (the diagnosis candidates), each a real change of the jaxcell
@@ -222,44 +214,17 @@ class IndentationModel:
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
             if "nucleus" in ext:
                 setup = with_nucleus(setup, v["nucleus_ratio"], fraction=nucleus)
-            c = jnp.asarray(v["compliance"], dtype=float)
-            ok = RESULTS.successful._value
-
-            def run(carried):
-                # the cell is indented by the measured depth less the probe's give under ``carried``
-                depth = measured_depth + v["contact_offset"] - c * carried
-                res = indent(
-                    setup, LoadProgram(times, jnp.maximum(depth, 0.0)), times, controller=controller, dt0=1.0,
-                    adjoint=adjoint, max_steps=n_steps, max_depth_step=step, throw=False,
-                )
-                return res.force_pN, res.result == ok
-
-            def settled(s):
-                return s["change"] <= COMPLIANCE_TOL * jnp.maximum(jnp.max(jnp.abs(s["simulated"])), 1.0)
-
-            def again(s):
-                return (s["k"] == 0) | ((c != 0.0) & s["ok"] & (s["k"] < COMPLIANCE_ITERATIONS) & ~settled(s))
-
-            def once(s):
-                # Aitken's dynamic relaxation: the plain iteration overshoots and alternates
-                simulated, ran = run(s["force"])
-                r = simulated - s["force"]
-                dr = r - s["r"]
-                aitken = -s["omega"] * jnp.dot(s["r"], dr) / jnp.maximum(jnp.dot(dr, dr), 1e-300)
-                omega = jnp.where(s["k"] == 0, 1.0, jnp.clip(aitken, 0.05, 2.0))
-                return {"force": s["force"] + omega * r, "simulated": simulated, "r": r, "omega": omega,
-                        "ok": ran, "k": s["k"] + 1, "change": jnp.max(jnp.abs(r))}
-
-            start = {"force": measured_force, "simulated": measured_force, "r": jnp.zeros_like(measured_force),
-                     "omega": jnp.asarray(1.0), "ok": jnp.asarray(True), "k": jnp.asarray(0), "change": jnp.asarray(jnp.inf)}
-            kind = "lax" if adjoint == "forward" else "bounded"  # bounded: reverse mode keeps the runs' residuals, no rerun
-            out = eqxi.while_loop(again, once, start, max_steps=COMPLIANCE_ITERATIONS, kind=kind)
-            # A run that fails (e.g. at an optimiser's trial point) or a compliance that does not
-            # settle gives non-finite forces, which the optimisers reject; jaxcell itself never
-            # returns them.
-            good = out["ok"] & ((c == 0.0) | settled(out))
+            # the probe gives way by c x the force the model itself gives (within each step)
+            depth = jnp.maximum(measured_depth + v["contact_offset"], 0.0)
+            res = indent(
+                setup, LoadProgram(times, depth), times, controller=controller, dt0=1.0, adjoint=adjoint,
+                max_steps=n_steps, max_depth_step=step, throw=False, compliance=jnp.asarray(v["compliance"], dtype=float),
+            )
+            # A run that fails (e.g. at an optimiser's trial point) gives non-finite forces, which
+            # the optimisers reject; jaxcell itself never returns them.
+            good = res.result == RESULTS.successful._value
             baseline = v["force_offset"] + v["force_tilt"] * measured_depth + v["force_drift"] * times
-            force = out["simulated"] + baseline + v["drag"] * speed
+            force = res.force_pN + baseline + v["drag"] * speed
             return jnp.where(good, force, jnp.nan)
 
         return simulate

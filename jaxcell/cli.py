@@ -205,19 +205,22 @@ def _cmd_indent(args) -> int:
         program = triangle_program(args.depth, args.speed)
         t_end = 2.0 * args.depth / args.speed
     times = np.linspace(0.0, t_end, args.outputs + 1)
-    res = indent(setup, program, times, controller=StepController(rtol=args.rtol), adjoint="forward")
+    res = indent(setup, program, times, controller=StepController(rtol=args.rtol), adjoint="forward",
+                 compliance=args.compliance or None)
     rows = {
         "time_s": np.asarray(res.time_s).tolist(),
         "depth_um": np.asarray(res.depth_um).tolist(),
         "force_pN": np.asarray(res.force_pN).tolist(),
     }
+    if args.compliance:
+        rows["programmed_depth_um"] = np.asarray(res.programmed_depth_um).tolist()
     k = float(stiffness(res.depth_um, res.force_pN))
     try:
         k3 = float(stiffness(res.depth_um, res.force_pN, fraction=1.0 / 3.0))
     except ParameterError:  # too few outputs in the first third of the downstroke
         k3 = None
     if args.out:
-        lines = ["time_s,depth_um,force_pN"] + [f"{a:.8g},{b:.8g},{c:.8g}" for a, b, c in zip(*rows.values())]
+        lines = [",".join(rows)] + [",".join(f"{v:.8g}" for v in row) for row in zip(*rows.values())]
         _write_atomic(args.out, "\n".join(lines) + "\n")
     if args.plot:
         from .plot import curve_figure
@@ -664,6 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
     ind.add_argument("--speed", type=_positive("speed"), default=5.1, help="um/s (default 5.1)")
     ind.add_argument("--hold", type=_positive("hold"), default=None, help="hold at depth for this many s instead of retracting")
     ind.add_argument("--outputs", type=_positive_int("outputs"), default=30, help="output intervals (default 30)")
+    ind.add_argument("--compliance", type=_nonnegative("compliance"), default=0.0,
+                     help="the probe gives way by this x its force, um/pN (default 0); depth_um is then the cell's indentation")
     _add_run_arguments(ind, refinement=3, json_help="print one JSON object (time_s, depth_um, force_pN, stiffness)", out_help="write the force curve as CSV (atomically)")
     ind.set_defaults(func=_cmd_indent)
 

@@ -126,35 +126,46 @@ def test_stiffening_is_validated():
 
 
 # -- probe compliance -------------------------------------------------------------------------
-def test_probe_compliance_indents_by_the_measured_depth_minus_the_deflection_under_its_own_force():
-    """With compliance c (um/pN) the cell is indented by the measured depth minus c x the force
-    the model itself gives (a fixed point), not the measured force: the result equals the base
-    model run on depth - c x that force (to 3x the iteration's tolerance, 1e-6 of the peak), and
-    noise on the measured force (here +-30 pN) leaves it unchanged to that tolerance."""
+def test_probe_compliance_indents_by_the_programmed_depth_minus_the_deflection_under_its_own_force():
+    """With compliance c (um/pN) the cell is indented by the programmed depth less c x the force
+    it carries, solved within each step. Independent check: the rigid probe run on the depths the
+    compliant run reached (outputs at every step, so both runs take the same steps) gives the
+    same forces to 1e-6 of the peak, the give is c x the force to 1e-7 of the peak (Newton's tolerance),
+    and the fitting model's simulator passes the same check (its force is its own, whatever
+    the measured one)."""
+    import jax.numpy as jnp
+
     from fitting import ForceCurve
-    from fitting.model import COMPLIANCE_TOL, IndentationModel
+    from fitting.model import IndentationModel, material
+    from jaxcell.problems.indentation import flat_punch, indent, indentation_problem
+    from jaxcell.problems.transient import LoadProgram, StepController
 
-    t = np.linspace(0.0, 2.0 / 5.1, 9)
+    t = np.linspace(0.0, 2.0 / 5.1, 41)  # every 0.0098 s, the step cap of 0.05 um at 5.1 um/s
     depth = 1.0 - np.abs(5.1 * t - 1.0)
-    measured = 300.0 * np.sin(np.pi * t / t[-1])  # measured forces (pN)
-    noisy = measured + 30.0 * np.random.default_rng(3).standard_normal(t.size)
     c = 4e-4
-    model = IndentationModel(refinement=2, max_depth_step=0.05)
+    setup = indentation_problem(material("maxwell", {"G": 185.0, "mu": 31.0}), tension=31.0, probe=flat_punch(), refinement=1)
+    run = dict(controller=StepController(adaptive=False), dt0=1.0, max_depth_step=0.05, adjoint="forward")
+    given = indent(setup, LoadProgram(jnp.asarray(t), jnp.asarray(depth)), t, compliance=c, **run)
+    force = np.asarray(given.force_pN)
+    assert np.max(np.abs(np.asarray(given.programmed_depth_um - given.depth_um) / c - force)) < 1e-7 * np.max(force)
+    assert np.max(force) > 400.0 and np.max(np.asarray(given.programmed_depth_um - given.depth_um)) > 0.15
+    rigid = indent(setup, LoadProgram(jnp.asarray(t), given.depth_um), t, **run)
+    assert int(rigid.accepted_steps) == int(given.accepted_steps) == t.size - 1
+    assert np.max(np.abs(np.asarray(rigid.force_pN) - force)) < 1e-6 * np.max(force)
+    # the fitting model's simulator (its own defaults), checked the same way
+    model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint="forward")
     v = model.defaults()
-    with_compliance = np.asarray(model.simulator(ForceCurve(t, depth, measured), v)({**v, "compliance": c}))
-    tol = COMPLIANCE_TOL * np.max(np.abs(with_compliance))
-    shifted = np.asarray(model.simulator(ForceCurve(t, depth - c * with_compliance, measured), v)(v))
-    assert np.max(np.abs(with_compliance - shifted)) < 3.0 * tol
-    from_noisy = np.asarray(model.simulator(ForceCurve(t, depth, noisy), v)({**v, "compliance": c}))
-    assert np.max(np.abs(from_noisy - with_compliance)) < 3.0 * tol
-    assert np.max(np.abs(with_compliance - np.asarray(model.simulator(ForceCurve(t, depth, measured), v)(v)))) > 1.0
+    measured = 30.0 * np.random.default_rng(3).standard_normal(t.size)
+    fitted = np.asarray(model.simulator(ForceCurve(t, depth, measured), v)({**v, "compliance": c}))
+    shifted = np.asarray(model.simulator(ForceCurve(t, depth - c * fitted, measured), v)(v))
+    assert np.max(np.abs(shifted - fitted)) < 1e-6 * np.max(fitted)
 
 
-def test_probe_compliance_derivatives_follow_the_fixed_point():
-    """d(loss)/d(G, mu, c) at c = 2e-4 um/pN, through the iterated runs, by forward mode and by
-    reverse mode (a bounded loop), against central differences: relative 2e-4 (the fixed point
-    is settled to 1e-6 of the peak; differences of 1e-3 of G and mu, 1e-7 um/pN of c). The two
-    modes agree to 1e-8."""
+def test_probe_compliance_derivatives_follow_the_coupled_root():
+    """d(loss)/d(G, mu, c) at c = 2e-4 um/pN, through the compliant steps (each one Newton
+    correction from the coupled root, so the implicit-function-theorem derivative), by forward
+    mode and by reverse mode (checkpointed), against central differences (1e-3 of G and mu,
+    1e-7 um/pN of c): relative 1e-5. The two modes agree to 1e-8."""
     import jax
     import jax.numpy as jnp
 
@@ -180,22 +191,34 @@ def test_probe_compliance_derivatives_follow_the_fixed_point():
         e = np.zeros(3)
         e[i] = h
         fd.append((float(loss(p + e)) - float(loss(p - e))) / (2.0 * h))
-    assert np.max(np.abs(grads["forward"] / np.array(fd) - 1.0)) < 2e-4
+    assert np.max(np.abs(grads["forward"] / np.array(fd) - 1.0)) < 1e-5
     assert np.max(np.abs(grads["reverse"] / grads["forward"] - 1.0)) < 1e-8
 
 
-def test_probe_compliance_that_does_not_settle_is_a_failed_run():
-    """A compliance so large that the fixed point diverges (c x the instantaneous stiffness
-    well above 1) gives non-finite forces, which the optimisers reject, not a wrong curve."""
-    from fitting import ForceCurve
-    from fitting.model import IndentationModel
+def test_a_very_soft_probe_still_has_a_root_in_every_step():
+    """With c x the cell's instantaneous stiffness far above 1 (c = 0.05 um/pN) the give is most
+    of the programmed depth, yet each step's scalar equation d = program - c f(d) keeps its
+    unique root (f grows with d): a finite curve with the give c x f (to 1e-7 of the peak force,
+    Newton's tolerance) and a cell depth that stays non-negative. A negative compliance is refused, naming itself."""
+    import jax.numpy as jnp
+
+    from fitting.model import material
+    from jaxcell import ParameterError
+    from jaxcell.problems.indentation import flat_punch, indent, indentation_problem
+    from jaxcell.problems.transient import LoadProgram, StepController
 
     t = np.linspace(0.0, 2.0 / 5.1, 9)
     depth = 1.0 - np.abs(5.1 * t - 1.0)
-    model = IndentationModel(refinement=2, max_depth_step=0.05)
-    v = model.defaults()
-    out = np.asarray(model.simulator(ForceCurve(t, depth, np.zeros_like(t)), v)({**v, "compliance": 0.05}))
-    assert not np.all(np.isfinite(out))
+    setup = indentation_problem(material("maxwell", {"G": 185.0, "mu": 31.0}), tension=31.0, probe=flat_punch(), refinement=1)
+    run = dict(controller=StepController(adaptive=False), dt0=1.0, max_depth_step=0.05, adjoint="forward")
+    program = LoadProgram(jnp.asarray(t), jnp.asarray(depth))
+    soft = indent(setup, program, t, compliance=0.05, **run)
+    force, give = np.asarray(soft.force_pN), np.asarray(soft.programmed_depth_um - soft.depth_um)
+    assert int(soft.result) == 0 and np.all(np.isfinite(force))
+    assert np.max(np.abs(give / 0.05 - force)) < 1e-7 * np.max(force)
+    assert np.max(give) > 0.5 and np.min(np.asarray(soft.depth_um)) >= -1e-12
+    with pytest.raises(ParameterError, match="compliance"):
+        indent(setup, program, t, compliance=-1e-4, **run)
 
 
 # -- fits compiled once over a superset of parameters -----------------------------------------

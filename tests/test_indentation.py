@@ -157,12 +157,15 @@ def test_property_every_case_converges_or_raises_the_documented_error(G, tau, ga
 @pytest.mark.parametrize("probe", ["sphere", "cone"])
 def test_command_line_other_probes_and_a_hold(probe, capsys, tmp_path):
     """Sphere and cone probes with an indent-and-hold program: the force rises during the
-    indentation, then relaxes during the hold (Maxwell, no tension: towards zero)."""
+    indentation, then relaxes during the hold (Maxwell, no tension: towards zero). The cone's
+    probe is compliant (1e-3 um/pN): its output carries the programmed depth, more than the
+    cell's by 1e-3 x the force (to 1e-9 um)."""
     import json
 
     from jaxcell.cli import main
 
     args = ["indent", "--probe", probe, "--gamma", "0", "--depth", "0.5", "--speed", "5", "--hold", "0.5"]
+    args += ["--compliance", "1e-3"] if probe == "cone" else []
     png = tmp_path / "curve.png"
     assert main(args + ["--refinement", "2", "--outputs", "18", "--json", "--plot", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
@@ -173,6 +176,11 @@ def test_command_line_other_probes_and_a_hold(probe, capsys, tmp_path):
     assert np.all(np.diff(F[loading]) > 0)
     assert np.all(np.diff(F[holding]) < 0) and F[-1] < 0.8 * F[holding][0]
     assert data["stiffness_pN_per_um"] > 0
+    if probe == "cone":
+        give = np.asarray(data["programmed_depth_um"]) - np.asarray(data["depth_um"])
+        assert np.max(np.abs(give - 1e-3 * F)) < 1e-9 and np.max(give) > 1e-3
+    else:
+        assert "programmed_depth_um" not in data
 
 
 @pytest.mark.slow

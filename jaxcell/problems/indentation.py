@@ -22,7 +22,7 @@ from ..materials import AbstractMaterial
 from ..mesh import half_disc
 from ..solvers.newton import Newton
 from .static import StaticProblem
-from .transient import LoadProgram, StepController, solve_transient
+from .transient import Compliance, LoadProgram, StepController, solve_transient
 
 
 class Indentation(eqx.Module):
@@ -262,6 +262,7 @@ class IndentationResult(eqx.Module):
     result: jax.Array
     accepted_steps: jax.Array
     rejected_steps: jax.Array
+    programmed_depth_um: jax.Array | None = None  # the program's depth; more than depth_um by the probe's give
 
 
 def indent(
@@ -277,12 +278,17 @@ def indent(
     max_depth_step: float = 0.02,
     checkpoints: int | None = None,
     throw: bool = True,
+    compliance=None,
 ) -> IndentationResult:
     """Run the probe ``program`` (depth in um against time in s) and report at ``times`` (s).
 
     Steps are capped so that the probe moves at most ``max_depth_step`` (um) per step: the
     error estimate of the controller sees the viscoelastic strains, not the contact region
     growing under the probe, and a purely viscous cell has no elastic strain to estimate from.
+
+    ``compliance`` (um/pN): the probe gives way by ``compliance`` x the force it carries, so
+    the cell is indented by the program's depth less that (solved within each step); the
+    result's ``depth_um`` is then the cell's indentation and ``programmed_depth_um`` the program's.
     """
     ts = jnp.atleast_1d(jnp.asarray(times, dtype=float))
     if not isinstance(ts, jax.core.Tracer) and (float(ts[0]) != 0.0 or np.any(np.diff(np.asarray(ts)) <= 0)):
@@ -297,8 +303,10 @@ def indent(
     sol = solve_transient(
         problem, ts, load=program, dt0=dt0, controller=controller, solver=solver, max_steps=max_steps, adjoint=adjoint,
         checkpoints=checkpoints, throw=throw,
+        compliance=None if compliance is None else Compliance(compliance, obstacle=setup.probe_index),
     )
-    depth = jax.vmap(program)(ts)
+    programmed = jax.vmap(program)(ts)
+    depth = programmed if compliance is None else sol.load
     forces = jax.vmap(problem.contact_forces)(sol.x, depth)  # (n, n_obstacles): [substrate,] probe
     V0 = problem.volume(problem.zeros())
     V = jax.vmap(problem.volume)(sol.x)
@@ -306,7 +314,8 @@ def indent(
     held = jnp.sum(sol.reactions[:, jnp.asarray(setup.held_rows)], axis=1)
     substrate = held - forces[:, 0] if setup.probe_index == 1 else held
     return IndentationResult(
-        ts, depth, forces[:, setup.probe_index], substrate, V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps
+        ts, depth, forces[:, setup.probe_index], substrate, V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps,
+        programmed,
     )
 
 

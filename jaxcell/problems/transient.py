@@ -17,8 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import ParameterError, check_choice, check_positive
-from ..solvers.newton import RESULTS, Newton, SolverError, continuation_solve, root_solve
+from .._validate import ParameterError, check_choice, check_positive, check_range
+from ..solvers.newton import RESULTS, Newton, SolverError, at_root, continuation_solve, root_solve
 from .static import StaticProblem, Step
 
 
@@ -69,6 +69,22 @@ class StepController(eqx.Module):
     adaptive: bool = eqx.field(static=True, default=True)
 
 
+class Compliance(eqx.Module):
+    """A load that gives way under its own force: obstacle ``obstacle`` hangs on a spring of
+    ``compliance`` (um/pN) from the position the load program sets. At every step the load
+    parameter is the root of ``load = program(t) + compliance * f / travel``, with ``f`` the
+    axial force (pN) the cell exerts on that obstacle at the step's converged state and
+    ``travel`` its z-travel per unit load; for an indenting probe (travel -1) the cell is
+    indented by the programmed depth less ``compliance * f``. Solved within each step
+    (Newton on that scalar, implicit-function-theorem derivatives), so it costs a few solves
+    per step rather than whole runs."""
+
+    compliance: jax.Array = eqx.field(converter=lambda v: jnp.asarray(v, dtype=float))
+    obstacle: int = eqx.field(static=True, default=-1)
+    tolerance: float = eqx.field(static=True, default=1e-10)  # um, on the load's root
+    max_iterations: int = eqx.field(static=True, default=8)
+
+
 class TransientSolution(eqx.Module):
     """States at the output times and statistics."""
 
@@ -81,6 +97,68 @@ class TransientSolution(eqx.Module):
     rejected_steps: jax.Array
     newton_iterations: jax.Array
     residual_norm: jax.Array  # of the last step, pN
+    load: jax.Array | None = None  # (n,) the load parameter at the output times (given way under a ``Compliance``)
+
+
+def _step_args(args, load):
+    return Step(load, args.dt, args.history, args.suction)
+
+
+def _sg(tree):
+    return jax.tree.map(lambda a: jax.lax.stop_gradient(a) if eqx.is_inexact_array(a) else a, tree)
+
+
+def _step_solve(problem, args, x_guess, give_guess, solver, compliance):
+    """One step's root: (x, load, code, iterations, norm); the load is ``args.load`` unless a
+    ``Compliance`` (non-zero) lets it give way."""
+    def rigid():
+        x, code, iters, norm = root_solve(problem, args, x_guess, solver=solver)
+        return x, jnp.asarray(args.load, dtype=float), code, iters, norm
+
+    if compliance is None:
+        return rigid()
+    return jax.lax.cond(
+        compliance.compliance == 0.0, rigid, lambda: _compliant_solve(problem, args, x_guess, give_guess, solver, compliance)
+    )
+
+
+def _compliant_solve(problem, args, x_guess, give_guess, solver, compliance):
+    """The step's state and load under ``compliance``: (x, load, code, iterations, norm).
+
+    Newton on h(d) = d - program - c f(x(d), d) / travel from d = program + ``give_guess``
+    (the previous step's give), each evaluation a ``root_solve`` with h' and dx/dd from its
+    tangent, all without derivatives. The root (d*, x*) then takes one differentiable Newton
+    correction, d = d* - h(d*) / h'(d*) with x = x* + dx/dd (d - d*), in which x* carries
+    its derivative at fixed load (``at_root``): primal unchanged to round-off, derivative
+    exactly the implicit-function-theorem one of the coupled root."""
+    ok = RESULTS.successful._value
+    i = compliance.obstacle
+    system, step, program, c = _sg(problem), _sg(args), jax.lax.stop_gradient(args.load), jax.lax.stop_gradient(compliance.compliance)
+
+    def h(d, x0):
+        x, code, iters, norm = root_solve(system, _step_args(step, d), x0, solver=solver)
+        return (d - program - c * system.contact_forces(x, d)[i] / system.travel[i], x), (code, iters, norm)
+
+    def cond(s):
+        return (s["k"] == 0) | (s["code"] == ok) & (jnp.abs(s["h"]) > compliance.tolerance) & (s["k"] < compliance.max_iterations)
+
+    def body(s):
+        d = s["d"] - s["h"] / s["slope"]
+        (hv, x), (slope, dx_dd), (code, iters, norm) = jax.jvp(
+            lambda dd: h(dd, s["x"]), (d,), (jnp.ones_like(d),), has_aux=True
+        )
+        return dict(d=d, x=x, h=hv, slope=slope, dx_dd=dx_dd, code=code, iters=s["iters"] + iters, norm=norm, k=s["k"] + 1)
+
+    x0 = jax.lax.stop_gradient(x_guess)
+    start = dict(d=program + jax.lax.stop_gradient(give_guess), x=x0, h=jnp.asarray(0.0), slope=jnp.asarray(1.0),
+                 dx_dd=jnp.zeros_like(x0), code=jnp.asarray(ok), iters=jnp.asarray(0), norm=jnp.asarray(0.0), k=jnp.asarray(0))
+    out = jax.lax.while_loop(cond, body, start)
+    code = jnp.where((out["code"] == ok) & (jnp.abs(out["h"]) > compliance.tolerance), RESULTS.max_iterations._value, out["code"])
+    d_root = out["d"]
+    x_root = at_root(problem, _step_args(args, d_root), out["x"], solver=solver)
+    h_root = d_root - args.load - compliance.compliance * problem.contact_forces(x_root, d_root)[i] / problem.travel[i]
+    d = d_root - h_root / out["slope"]
+    return x_root + out["dx_dd"] * (d - d_root), d, code, out["iters"], out["norm"]
 
 
 def _other_scheme(material):
@@ -103,7 +181,8 @@ def _error_norm(problem, x, args, h_new, controller):
 
 
 @eqx.filter_jit
-def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints=None):
+def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints=None,
+               compliance=None):
     n_save = ts.shape[0]
     x0 = x0.at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
     x_rest = problem.zeros().at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
@@ -119,17 +198,25 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
             problem, args0, x0.at[problem.dirichlet_dofs].set(problem.prescribed(0.0)), unloaded,
             solver=solver, max_cutbacks=16, min_fraction=1.0 / 65536,
         )
-        h0 = problem.updated_history(x0, args0)
+        d0 = jnp.asarray(load(0.0), dtype=float)
+        if compliance is not None:  # a compliant load then gives way under the force of that response
+            x0, d0, code_c, it_c, norm_c = _step_solve(problem, args0, x0, 0.0, solver, compliance)
+            norm0 = jnp.where(code0 != ok, norm0, norm_c)
+            code0, it0 = jnp.where(code0 != ok, code0, code_c), it0 + it_c
+        h0 = problem.updated_history(x0, _step_args(args0, d0))
     else:
         code0, it0, norm0 = jnp.asarray(ok), jnp.asarray(0), jnp.asarray(0.0)
+        d0 = jnp.asarray(load(0.0), dtype=float)
     xs = jnp.zeros((n_save, problem.n_dofs))
     rs = jnp.zeros((n_save, problem.dirichlet_dofs.shape[0]))
+    ls = jnp.zeros(n_save)
     if instantaneous:
-        r0 = jax.grad(problem.energy)(x0, Step(load(0.0), jnp.asarray(0.0), h0, suction(0.0)))[problem.dirichlet_dofs]
+        r0 = jax.grad(problem.energy)(x0, Step(d0, jnp.asarray(0.0), h0, suction(0.0)))[problem.dirichlet_dofs]
     else:  # at rest: a purely viscous body carries no load at t = 0 (its dt = 0 energy is singular)
         r0 = jnp.zeros(problem.dirichlet_dofs.shape[0])
     init = dict(
-        t=jnp.asarray(0.0), dt=jnp.asarray(dt0, dtype=float), x=x0, h=h0, r=r0, k=jnp.asarray(0), xs=xs, rs=rs,
+        t=jnp.asarray(0.0), dt=jnp.asarray(dt0, dtype=float), x=x0, h=h0, r=r0, k=jnp.asarray(0), xs=xs, rs=rs, ls=ls,
+        d=d0, give=d0 - load(0.0),
         acc=jnp.asarray(0), rej=jnp.asarray(0), code=jnp.asarray(code0), iters=jnp.asarray(it0), norm=jnp.asarray(norm0),
     )
 
@@ -144,8 +231,11 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
         dt = jnp.where(lands, remaining, s["dt"])
         t_new = jnp.where(lands, t_target, t + dt)
         saving_now = lands & (remaining <= 0.0)  # output time already reached (e.g. t = 0)
-        args = Step(load(t_new), dt, s["h"], suction(t_new))
-        x_new, code, iters, norm = root_solve(problem, args, s["x"], solver=solver)
+        program = load(t_new)
+        x_new, d_new, code, iters, norm = _step_solve(
+            problem, Step(program, dt, s["h"], suction(t_new)), s["x"], s["give"], solver, compliance
+        )
+        args = Step(d_new, dt, s["h"], suction(t_new))
         converged = (code == ok) & (problem.min_jacobian(x_new) > 0.0)
         h_new = problem.updated_history(x_new, args)
         err = _error_norm(problem, x_new, args, h_new, controller)
@@ -168,6 +258,8 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
         store = accept & lands
         xs = eqxi.buffer_at_set(s["xs"], jnp.minimum(k, n_save - 1), x_out, pred=store)
         rs = eqxi.buffer_at_set(s["rs"], jnp.minimum(k, n_save - 1), r_out, pred=store)
+        d_out = jnp.where(saving_now, s["d"], d_new)
+        ls = eqxi.buffer_at_set(s["ls"], jnp.minimum(k, n_save - 1), d_out, pred=store)
         return dict(
             t=jnp.where(accept, t_new, t),
             dt=dt_next,
@@ -177,6 +269,9 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
             k=k + store,
             xs=xs,
             rs=rs,
+            ls=ls,
+            d=keep(d_out, s["d"]),
+            give=keep(jnp.where(saving_now, s["give"], d_new - program), s["give"]),
             acc=s["acc"] + (accept & ~saving_now),
             rej=s["rej"] + (~accept),
             code=jnp.where(
@@ -188,12 +283,14 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
 
     kind = "checkpointed" if adjoint == "reverse" else "lax"
     final = eqxi.while_loop(
-        cond, body, init, max_steps=max_steps, buffers=lambda s: (s["xs"], s["rs"]), kind=kind,
+        cond, body, init, max_steps=max_steps, buffers=lambda s: (s["xs"], s["rs"], s["ls"]), kind=kind,
         checkpoints=checkpoints if adjoint == "reverse" else None,
     )
     code = jnp.where(final["k"] < n_save, jnp.where(final["code"] == ok, RESULTS.max_iterations._value, final["code"]), ok)
     code = jnp.where(code0 != ok, code0, code)
-    return TransientSolution(ts, final["xs"], final["rs"], code, final["t"], final["acc"], final["rej"], final["iters"], final["norm"])
+    return TransientSolution(
+        ts, final["xs"], final["rs"], code, final["t"], final["acc"], final["rej"], final["iters"], final["norm"], final["ls"]
+    )
 
 
 def solve_transient(
@@ -211,6 +308,7 @@ def solve_transient(
     x0=None,
     checkpoints: int | None = None,
     throw: bool = True,
+    compliance: Compliance | None = None,
 ) -> TransientSolution:
     """Integrate from t = 0 and return the states at the times ``save_at`` (s, increasing).
 
@@ -225,7 +323,8 @@ def solve_transient(
     recomputes the steps between them (online treeverse checkpointing): memory is
     O(checkpoints x state) whatever the number of steps, at a recomputation cost that grows
     like n log n. ``None`` lets equinox derive the number from ``max_steps`` (fastest, most
-    memory).
+    memory). With a ``compliance`` the load parameter gives way under the force on one obstacle
+    (``Compliance``); the solution's ``load`` holds the load reached at each output time.
     """
     ts = jnp.atleast_1d(jnp.asarray(save_at, dtype=float))
     check_positive("dt0", dt0, unit="s")
@@ -235,7 +334,15 @@ def solve_transient(
         # A traced compliance is a finite modulus being differentiated or vmapped.
         instantaneous = comp is None or isinstance(comp, jax.core.Tracer) or bool(np.all(np.asarray(comp) > 0))
     x0 = problem.zeros() if x0 is None else jnp.asarray(x0, dtype=float)
-    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints)
+    if compliance is not None:
+        check_range("compliance", compliance.compliance, 0.0, float("inf"), unit="um/pN")
+        n_obs = len(problem.obstacles)
+        travel = None if isinstance(problem.travel, jax.core.Tracer) or not -n_obs <= compliance.obstacle < n_obs else np.asarray(problem.travel)
+        if travel is None and not isinstance(problem.travel, jax.core.Tracer) or travel is not None and travel[compliance.obstacle] == 0.0:
+            raise ParameterError(
+                f"compliance.obstacle = {compliance.obstacle} must name a moving obstacle (one of {len(problem.obstacles)}, non-zero travel)"
+            )
+    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints, compliance)
     if throw:
         if isinstance(sol.result, jax.core.Tracer):
             xs = eqx.error_if(sol.x, sol.result != RESULTS.successful._value, "solve_transient failed")

@@ -139,6 +139,21 @@ def _root_solve_jvp(primals, tangents, *, solver):
 
 
 @eqx.filter_custom_jvp
+def at_root(system, load, x, *, solver: Newton):
+    """``x``, a root of ``system.full_residual(., load)`` found without derivatives, carried
+    with the implicit-function-theorem derivative in ``system`` and ``load`` (as
+    ``root_solve`` would give it, without running Newton again)."""
+    return x
+
+
+@at_root.def_jvp
+def _at_root_jvp(primals, tangents, *, solver):
+    system, load, x = primals
+    t_system, t_load, _ = tangents
+    return x, implicit_tangent(system, x, load, t_system, t_load, solver.linear_solver)
+
+
+@eqx.filter_custom_jvp
 def continuation_solve(system, load, x_start, load_start, *, solver: Newton, max_cutbacks: int, min_fraction: float):
     """Root at ``load`` reached from a root ``x_start`` at ``load_start`` by adaptive sub-steps.
 
