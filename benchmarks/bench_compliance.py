@@ -65,8 +65,11 @@ def run(refinement, repeats):
     truth = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
     model = IndentationModel(refinement=refinement, max_depth_step=0.04)
     simulate = model.simulator(curve, truth)
-    per_step = jax.jit(lambda p: simulate({"G": p[0], "mu": p[1], "compliance": p[2]}))
-    jac = jax.jit(value_and_jacfwd(lambda p: simulate({"G": p[0], "mu": p[1], "compliance": p[2]})))
+    def forces(p):
+        return simulate({"G": p[0], "mu": p[1], "compliance": p[2]})
+
+    per_step = jax.jit(forces)
+    jac = jax.jit(value_and_jacfwd(forces))
 
     shifted = _ShiftedDepth(model, t, depth, truth)
     p_rigid = jnp.array([185.0, 31.0, 0.0])

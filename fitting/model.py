@@ -195,7 +195,6 @@ class IndentationModel:
         measured_depth = jnp.asarray(curve.depth_um)
         # probe speed at each point: the slope of the program segment that ends there
         speed = jnp.asarray(np.gradient(curve.depth_um, curve.time_s))
-        measured_force = jnp.asarray(curve.force_pN)
         nucleus = None if layer or "nucleus" not in ext else nucleus_fraction(base, NUCLEUS_RADIUS_FRACTION)
         controller = StepController(adaptive=False)
         model, scheme, fs, step, adjoint = self.model, self.scheme, self.finite_strain, self.max_depth_step, self.adjoint
