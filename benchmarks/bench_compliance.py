@@ -7,9 +7,11 @@ One indentation cycle (bench_fit's: thesis flat punch, 1 um at 5.1 um/s and back
 185 Pa and 31 Pa s, gamma 31, 25 outputs, probe steps 0.04 um) with the probe giving way by
 c = 2e-4 um/pN x its force, four ways, interleaved:
 
-- ``rigid``: no compliance (c = 0), the baseline of the ratios;
-- ``per step``: ``fitting.model.IndentationModel``'s simulator, which passes c to ``indent``
-  (a scalar Newton on the probe's give inside every time step);
+- ``rigid``: a model without a compliant probe (``compliant_probe=False``, which compiles no
+  compliant step), the baseline of the ratios;
+- ``per step``: ``fitting.model.IndentationModel(compliant_probe=True)``'s simulator, which
+  passes c to ``indent`` (a scalar Newton on the probe's give inside every time step), also
+  at c = 0 (what a diagnosis that screens the compliance pays in every fit);
 - ``whole runs``: the earlier method, rebuilt here as the baseline it is measured against:
   rigid runs on the measured depth less c x the force, started from the measured force (here
   the compliant curve with 1% noise) and relaxed from run to run (Aitken) until it changes by
@@ -64,10 +66,13 @@ def run(refinement, repeats):
     curve = ForceCurve(t, depth, np.zeros_like(t))
     truth = {"G": 185.0, "mu": 31.0, "gamma": 31.0}
     model = IndentationModel(refinement=refinement, max_depth_step=0.04)
-    simulate = model.simulator(curve, truth)
+    simulate = IndentationModel(refinement=refinement, max_depth_step=0.04, compliant_probe=True).simulator(curve, truth)
+    simulate_rigid = model.simulator(curve, truth)
+
     def forces(p):
         return simulate({"G": p[0], "mu": p[1], "compliance": p[2]})
 
+    rigid = jax.jit(lambda p: simulate_rigid({"G": p[0], "mu": p[1]}))
     per_step = jax.jit(forces)
     jac = jax.jit(value_and_jacfwd(forces))
 
@@ -79,7 +84,7 @@ def run(refinement, repeats):
     measured = f_step + 0.01 * f_step.max() * np.random.default_rng(0).standard_normal(f_step.size)
     f_runs, runs = _whole_runs(shifted, depth, measured, C)
     timings = _common.time_interleaved(
-        {"rigid": lambda: per_step(p_rigid), "per step": lambda: per_step(p), "whole runs": lambda: _whole_runs(shifted, depth, measured, C),
+        {"rigid": lambda: rigid(p_rigid), "per step, c = 0": lambda: per_step(p_rigid), "per step": lambda: per_step(p), "whole runs": lambda: _whole_runs(shifted, depth, measured, C),
          "per step, value + Jacobian": lambda: jac(p)},
         repeats=repeats, warmup=1,
     )

@@ -183,18 +183,19 @@ def indistinguishable(candidates, chosen: Candidate, current_bic: float, current
 
 def superset_model(model: IndentationModel, candidates=None) -> IndentationModel:
     """``model`` with the extensions of ``candidates`` (default: ``DEFAULT_CANDIDATES``) that apply to it (the
-    nucleus needs a cell)."""
+    nucleus needs a cell), and a compliant probe if ``probe_compliance`` is one of them."""
     names = DEFAULT_CANDIDATES if candidates is None else candidates
     wanted = {CANDIDATES[n][0] for n in names} - {None}
     exts = [e for e in EXTENSIONS if e in wanted and model.supports(e)]
-    return dataclasses.replace(model, extensions=tuple(exts))
+    compliant = model.compliant_probe or "probe_compliance" in names
+    return dataclasses.replace(model, extensions=tuple(exts), compliant_probe=compliant)
 
 
 def _absent(values: dict) -> dict:
     out = {**values, **{k: v for k, v in _ABSENT.items() if k in values}}
     if "G_2" in values:
         out.update(G_2=_TINY * values["G"], mu_2=_TINY * values["mu"])
-    out.update({k: 0.0 for k in INSTRUMENT})
+    out.update({k: 0.0 for k in INSTRUMENT if k in values})
     return out
 
 
@@ -380,7 +381,7 @@ def diagnose(
         raise ParameterError(f"tie_bic = {tie_bic!r}; expected a BIC difference >= 0")
     names = [n for n in (DEFAULT_CANDIDATES if candidates is None else candidates)
              if CANDIDATES[n][0] is None or model.supports(CANDIDATES[n][0])]
-    superset = superset_model(model, names) if model.model == "maxwell" else model
+    superset = superset_model(model, names)
     defaults = _absent(superset.defaults()) if model.model == "maxwell" else superset.defaults()
     values = {**defaults, **(values or {})}
     depth = np.concatenate([c.depth_um for c in curves])

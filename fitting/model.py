@@ -40,7 +40,9 @@ PARAMETERS = {
 #: indented by the measured depth minus that. The force is the model's own (``indent``'s
 #: ``compliance``, solved within each time step), not the measured force: that one carries
 #: the instrument's noise, which would enter the depth and, through the cell's instantaneous
-#: stiffness, come back as extra force errors of the order of the noise.
+#: stiffness, come back as extra force errors of the order of the noise. ``compliance`` is a
+#: parameter only of a model built with ``compliant_probe=True``: the compliant step is then
+#: compiled (and run, even at c = 0, where its derivative in c is -f df/dd, not 0).
 INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "force_drift": 0.0, "drag": 0.0, "compliance": 0.0}
 
 
@@ -113,7 +115,9 @@ class IndentationModel:
     section; ``cell_radius`` unused, ``fine_size`` the element size under the probe).
     ``edge_size`` (um): a cell's mesh refined at a flat punch's rounded edge
     (``indentation_problem``); the force converges with it at first order, and hardly
-    depends on ``refinement`` then (benchmarks/studies/recovery.py edge-convergence)."""
+    depends on ``refinement`` then (benchmarks/studies/recovery.py edge-convergence).
+    ``compliant_probe``: the probe gives way under its force (parameter ``compliance``); a
+    static choice, so that models without it compile no compliant step."""
 
     model: str = "maxwell"
     probe: AbstractObstacle | None = None
@@ -128,6 +132,7 @@ class IndentationModel:
     adhesion_range: float = 0.2  # um, reach of the ``adhesion`` extension's cohesive zone
     adjoint: str = "forward"  # "reverse" (checkpointed) for jax.grad of a scalar loss
     edge_size: float | None = None  # um, surface elements at a flat punch's edge (indentation_problem)
+    compliant_probe: bool = False  # the probe gives way by ``compliance`` x its force (the parameter exists only then)
 
     def __post_init__(self):
         if self.model not in PARAMETERS:
@@ -147,7 +152,8 @@ class IndentationModel:
         return self.model == "maxwell" and not (extension == "nucleus" and self.layer_thickness is not None)
 
     def defaults(self) -> dict:
-        out = {**PARAMETERS[self.model], **INSTRUMENT}
+        instrument = {k: v for k, v in INSTRUMENT.items() if k != "compliance" or self.compliant_probe}
+        out = {**PARAMETERS[self.model], **instrument}
         for ext in self.extensions:
             out = {**extension_start(ext, out), **out}
         return out
@@ -173,7 +179,8 @@ class IndentationModel:
         ``values`` (which fix the mesh's reference cell radius)."""
         unknown = sorted(set(values) - set(self.defaults()))
         if unknown:
-            raise ParameterError(f"unknown parameter(s) {unknown} for model {self.model}; it has {sorted(self.defaults())}")
+            hint = "; compliance needs IndentationModel(compliant_probe=True)" if "compliance" in unknown else ""
+            raise ParameterError(f"unknown parameter(s) {unknown} for model {self.model}; it has {sorted(self.defaults())}{hint}")
         values = {**self.defaults(), **values}
         probe = flat_punch() if self.probe is None else self.probe
         ext = tuple(self.extensions)
@@ -198,6 +205,7 @@ class IndentationModel:
         nucleus = None if layer or "nucleus" not in ext else nucleus_fraction(base, NUCLEUS_RADIUS_FRACTION)
         controller = StepController(adaptive=False)
         model, scheme, fs, step, adjoint = self.model, self.scheme, self.finite_strain, self.max_depth_step, self.adjoint
+        compliant = self.compliant_probe
         # room for cut-back steps (deep indentations on fine meshes reject a third of their steps)
         n_steps = 3 * int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 64
 
@@ -217,7 +225,8 @@ class IndentationModel:
             depth = jnp.maximum(measured_depth + v["contact_offset"], 0.0)
             res = indent(
                 setup, LoadProgram(times, depth), times, controller=controller, dt0=1.0, adjoint=adjoint,
-                max_steps=n_steps, max_depth_step=step, throw=False, compliance=jnp.asarray(v["compliance"], dtype=float),
+                max_steps=n_steps, max_depth_step=step, throw=False,
+                compliance=jnp.asarray(v["compliance"], dtype=float) if compliant else None,
             )
             # A run that fails (e.g. at an optimiser's trial point) gives non-finite forces, which
             # the optimisers reject; jaxcell itself never returns them.

@@ -313,9 +313,13 @@ def _fit_setup(args, curve):
         if not (v >= 0 if name == "gamma" and name not in free else v > 0):
             raise ValueError(f"{name} = {v} must be {'>= 0' if name == 'gamma' and name not in free else '> 0'}")
     probe, probe_info = _probe_from(args, curve.meta)
+    # the compliant step is compiled only where the probe may give way
+    compliant = "compliance" in free or values["compliance"] != 0.0
+    if not compliant:
+        del values["compliance"]
     model = IndentationModel(
         args.model, probe, refinement=args.refinement, layer_thickness=args.layer_thickness, max_depth_step=args.max_depth_step,
-        edge_size=args.edge_size,
+        edge_size=args.edge_size, compliant_probe=compliant,
     )
     return model, values, free, probe_info
 

@@ -3,6 +3,8 @@ or an exact identity: cortical tension rising with area dilation, a two-region c
 a strain-stiffening (Gent) spring, probe compliance; and the fits compiled once over a
 superset of parameters (CompiledResiduals)."""
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -153,11 +155,13 @@ def test_probe_compliance_indents_by_the_programmed_depth_minus_the_deflection_u
     assert int(rigid.accepted_steps) == int(given.accepted_steps) == t.size - 1
     assert np.max(np.abs(np.asarray(rigid.force_pN) - force)) < 1e-6 * np.max(force)
     # the fitting model's simulator (its own defaults), checked the same way
-    model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint="forward")
+    model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint="forward", compliant_probe=True)
     v = model.defaults()
     measured = 30.0 * np.random.default_rng(3).standard_normal(t.size)
     fitted = np.asarray(model.simulator(ForceCurve(t, depth, measured), v)({**v, "compliance": c}))
-    shifted = np.asarray(model.simulator(ForceCurve(t, depth - c * fitted, measured), v)(v))
+    rigid_model = dataclasses.replace(model, compliant_probe=False)
+    v = rigid_model.defaults()
+    shifted = np.asarray(rigid_model.simulator(ForceCurve(t, depth - c * fitted, measured), v)(v))
     assert np.max(np.abs(shifted - fitted)) < 1e-6 * np.max(fitted)
 
 
@@ -165,7 +169,10 @@ def test_probe_compliance_derivatives_follow_the_coupled_root():
     """d(loss)/d(G, mu, c) at c = 2e-4 um/pN, through the compliant steps (each one Newton
     correction from the coupled root, so the implicit-function-theorem derivative), by forward
     mode and by reverse mode (checkpointed), against central differences (1e-3 of G and mu,
-    1e-7 um/pN of c): relative 1e-5. The two modes agree to 1e-8."""
+    1e-7 um/pN of c): relative 1e-5. The two modes agree to 1e-8. At c = 0 (where a
+    diagnosis starts its compliance screen) the forward derivative in c matches a one-sided
+    second-order difference (steps 2e-7 and 4e-7 um/pN) to 1e-5 too: it is not the rigid
+    step's 0. A model without ``compliant_probe`` has no compliance parameter."""
     import jax
     import jax.numpy as jnp
 
@@ -177,7 +184,7 @@ def test_probe_compliance_derivatives_follow_the_coupled_root():
     measured = 300.0 * np.sin(np.pi * t / t[-1])
     grads = {}
     for adjoint in ("forward", "reverse"):
-        model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint=adjoint)
+        model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint=adjoint, compliant_probe=True)
         v = model.defaults()
         simulate = model.simulator(ForceCurve(t, depth, measured), v)
 
@@ -193,6 +200,17 @@ def test_probe_compliance_derivatives_follow_the_coupled_root():
         fd.append((float(loss(p + e)) - float(loss(p - e))) / (2.0 * h))
     assert np.max(np.abs(grads["forward"] / np.array(fd) - 1.0)) < 1e-5
     assert np.max(np.abs(grads["reverse"] / grads["forward"] - 1.0)) < 1e-8
+    # at c = 0 (c >= 0 only), with the forward-mode model (the diagnosis's): 2 D(h) - D(2h), D the forward difference
+    model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint="forward", compliant_probe=True)
+    v = model.defaults()
+    simulate = model.simulator(ForceCurve(t, depth, measured), v)
+    forces = jax.jit(lambda c: simulate({**v, "compliance": c}))
+    d_forward = np.asarray(jax.jit(jax.jacfwd(forces))(0.0))
+    f0, f1, f2 = (np.asarray(forces(c)) for c in (0.0, 2e-7, 4e-7))
+    d_fd = (4.0 * (f1 - f0) - (f2 - f0)) / 4e-7
+    assert np.max(np.abs(d_forward - d_fd)) < 1e-5 * np.max(np.abs(d_fd)) and np.max(np.abs(d_fd)) > 1e5
+    with pytest.raises(ParameterError, match="compliant_probe"):
+        IndentationModel(refinement=1).simulator(ForceCurve(t, depth, measured), {"compliance": 1e-4})
 
 
 def test_a_very_soft_probe_still_has_a_root_in_every_step():

@@ -466,3 +466,20 @@ def test_intervals_with_a_noise_level_measured_apart_from_the_fit():
     for bad, match in (((0.0, 3), "sigma = 0.0"), ((1.0, 0), "dof = 0"), (1.0, "expected None or"), ((float("nan"), 3), "sigma = nan")):
         with pytest.raises(ParameterError, match=match):
             fit_least_squares(line, start, ("a", "b"), bounds=unbounded, noise=bad)
+
+
+def test_cli_fit_compiles_a_compliant_probe_only_where_the_compliance_is_free_or_set():
+    """``jaxcell fit``'s model has a compliant probe (``compliant_probe``, a static choice) when
+    ``--free`` names the compliance or ``--fix``/``--start`` sets it non-zero, and otherwise
+    neither the step nor the parameter; nothing is simulated here."""
+    from jaxcell.cli import _fit_setup, build_parser
+
+    t = np.linspace(0.0, 0.4, 5)
+    curve = ForceCurve(t, t, 100.0 * t, {"probe": "flat", "cell_radius_um": 4.0})
+    cases = {("--free", "G"): False, ("--free", "G,compliance"): True, ("--free", "G", "--fix", "compliance=1e-4"): True,
+             ("--free", "G", "--fix", "compliance=0"): False}
+    for extra, compliant in cases.items():
+        args = build_parser().parse_args(["fit", "data.csv", *extra])
+        model, values, free, _ = _fit_setup(args, curve)
+        assert model.compliant_probe is compliant and ("compliance" in values) is compliant
+        assert set(values) <= set(model.defaults())

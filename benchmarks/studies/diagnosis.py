@@ -86,7 +86,7 @@ def synthetic(case: str, seed: int = 0, depths=(DEPTH,)) -> tuple[list, float]:
     With a probe compliance the model finds the force it carries itself (the cell sees the
     depth minus c x that force)."""
     ext, truth = CASES[case]
-    model = IndentationModel(refinement=DATA_REF, max_depth_step=0.01, extensions=(ext,) if ext else ())
+    model = IndentationModel(refinement=DATA_REF, max_depth_step=0.01, extensions=(ext,) if ext else (), compliant_probe="compliance" in truth)
     values = {**model.defaults(), **TRUTH, **truth}
     forces = []
     for d in depths:

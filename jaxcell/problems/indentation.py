@@ -289,6 +289,8 @@ def indent(
     ``compliance`` (um/pN): the probe gives way by ``compliance`` x the force it carries, so
     the cell is indented by the program's depth less that (solved within each step); the
     result's ``depth_um`` is then the cell's indentation and ``programmed_depth_um`` the program's.
+    None (a rigid probe) compiles no compliant step; 0 runs it, with the derivative in the
+    compliance that the rigid step lacks.
     """
     ts = jnp.atleast_1d(jnp.asarray(times, dtype=float))
     if not isinstance(ts, jax.core.Tracer) and (float(ts[0]) != 0.0 or np.any(np.diff(np.asarray(ts)) <= 0)):

@@ -110,16 +110,12 @@ def _sg(tree):
 
 def _step_solve(problem, args, x_guess, give_guess, solver, compliance):
     """One step's root: (x, load, code, iterations, norm); the load is ``args.load`` unless a
-    ``Compliance`` (non-zero) lets it give way."""
-    def rigid():
+    ``Compliance`` lets it give way. A compliance of 0 still takes the compliant solve: its
+    derivative in the compliance is -f df/dd there, which the rigid step would miss."""
+    if compliance is None:
         x, code, iters, norm = root_solve(problem, args, x_guess, solver=solver)
         return x, jnp.asarray(args.load, dtype=float), code, iters, norm
-
-    if compliance is None:
-        return rigid()
-    return jax.lax.cond(
-        compliance.compliance == 0.0, rigid, lambda: _compliant_solve(problem, args, x_guess, give_guess, solver, compliance)
-    )
+    return _compliant_solve(problem, args, x_guess, give_guess, solver, compliance)
 
 
 def _compliant_solve(problem, args, x_guess, give_guess, solver, compliance):
