@@ -182,31 +182,31 @@ def test_probe_compliance_derivatives_follow_the_coupled_root():
     t = np.linspace(0.0, 2.0 / 5.1, 9)
     depth = 1.0 - np.abs(5.1 * t - 1.0)
     measured = 300.0 * np.sin(np.pi * t / t[-1])
-    grads = {}
-    for adjoint in ("forward", "reverse"):
+    curve = ForceCurve(t, depth, measured)
+
+    def forces_of(adjoint):
         model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint=adjoint, compliant_probe=True)
-        v = model.defaults()
-        simulate = model.simulator(ForceCurve(t, depth, measured), v)
+        v, simulate = model.defaults(), model.simulator(curve, model.defaults())
+        return lambda p: simulate({**v, "G": p[0], "mu": p[1], "compliance": p[2]})
 
-        def loss(p, simulate=simulate, v=v):
-            return jnp.sum((simulate({**v, "G": p[0], "mu": p[1], "compliance": p[2]}) - measured) ** 2)
-
-        p = jnp.array([185.0, 31.0, 2e-4])
-        grads[adjoint] = np.asarray(jax.jacfwd(loss)(p) if adjoint == "forward" else jax.grad(loss)(p))
+    forces = jax.jit(forces_of("forward"))
+    jacobian = jax.jit(jax.jacfwd(forces))
+    loss = lambda p: float(np.sum((np.asarray(forces(p)) - measured) ** 2))  # noqa: E731
+    p = jnp.array([185.0, 31.0, 2e-4])
+    forward = 2.0 * (np.asarray(forces(p)) - measured) @ np.asarray(jacobian(p))
+    reverse_loss = forces_of("reverse")
+    reverse = np.asarray(jax.jit(jax.grad(lambda p: jnp.sum((reverse_loss(p) - measured) ** 2)))(p))
     fd = []
     for i, h in enumerate((0.185, 0.031, 1e-7)):
         e = np.zeros(3)
         e[i] = h
-        fd.append((float(loss(p + e)) - float(loss(p - e))) / (2.0 * h))
-    assert np.max(np.abs(grads["forward"] / np.array(fd) - 1.0)) < 1e-5
-    assert np.max(np.abs(grads["reverse"] / grads["forward"] - 1.0)) < 1e-8
-    # at c = 0 (c >= 0 only), with the forward-mode model (the diagnosis's): 2 D(h) - D(2h), D the forward difference
-    model = IndentationModel(refinement=1, max_depth_step=0.05, adjoint="forward", compliant_probe=True)
-    v = model.defaults()
-    simulate = model.simulator(ForceCurve(t, depth, measured), v)
-    forces = jax.jit(lambda c: simulate({**v, "compliance": c}))
-    d_forward = np.asarray(jax.jit(jax.jacfwd(forces))(0.0))
-    f0, f1, f2 = (np.asarray(forces(c)) for c in (0.0, 2e-7, 4e-7))
+        fd.append((loss(p + e) - loss(p - e)) / (2.0 * h))
+    assert np.max(np.abs(forward / np.array(fd) - 1.0)) < 1e-5
+    assert np.max(np.abs(reverse / forward - 1.0)) < 1e-8
+    # at c = 0 (c >= 0 only), each force's derivative in c: 2 D(h) - D(2h), D the forward difference
+    p0 = jnp.array([185.0, 31.0, 0.0])
+    d_forward = np.asarray(jacobian(p0))[:, 2]
+    f0, f1, f2 = (np.asarray(forces(p0.at[2].set(c))) for c in (0.0, 2e-7, 4e-7))
     d_fd = (4.0 * (f1 - f0) - (f2 - f0)) / 4e-7
     assert np.max(np.abs(d_forward - d_fd)) < 1e-5 * np.max(np.abs(d_fd)) and np.max(np.abs(d_fd)) > 1e5
     with pytest.raises(ParameterError, match="compliant_probe"):
