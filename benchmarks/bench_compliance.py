@@ -5,7 +5,7 @@
 
 One indentation cycle (bench_fit's: thesis flat punch, 1 um at 5.1 um/s and back, Maxwell
 185 Pa and 31 Pa s, gamma 31, 25 outputs, probe steps 0.04 um) with the probe giving way by
-c = 2e-4 um/pN x its force, four ways, interleaved:
+c = 2e-4 um/pN x its force, timed interleaved:
 
 - ``rigid``: a model without a compliant probe (``compliant_probe=False``, which compiles no
   compliant step), the baseline of the ratios;

@@ -210,6 +210,9 @@ class IndentationModel:
         n_steps = 3 * int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / step)) + 4 * len(curve) + 64
 
         def simulate(v):
+            extra = sorted(set(v) - set(values))
+            if extra:
+                raise ParameterError(f"unknown parameter(s) {extra} for this simulator; it has {sorted(values)}")
             v = {**values, **v}
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
             problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs, extensions=ext), v["gamma"]))

@@ -289,6 +289,8 @@ def test_the_superset_model_with_every_effect_absent_is_the_base_model():
     base = IndentationModel(refinement=2, max_depth_step=0.05)
     superset = superset_model(base)
     assert set(superset.extensions) == {"long_term_modulus", "second_mode", "strain_stiffening", "nucleus", "area_dilation"}
+    assert superset.compliant_probe and not superset_model(base, ["long_term_modulus"]).compliant_probe
+    assert superset_model(base, ["long_term_modulus"], compliance=True).compliant_probe
     v = _absent(superset.defaults())
     f_base = np.asarray(base.simulator(curve, base.defaults())(base.defaults()))
     f_super = np.asarray(superset.simulator(curve, v)(v))

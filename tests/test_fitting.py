@@ -477,7 +477,7 @@ def test_cli_fit_compiles_a_compliant_probe_only_where_the_compliance_is_free_or
     t = np.linspace(0.0, 0.4, 5)
     curve = ForceCurve(t, t, 100.0 * t, {"probe": "flat", "cell_radius_um": 4.0})
     cases = {("--free", "G"): False, ("--free", "G,compliance"): True, ("--free", "G", "--fix", "compliance=1e-4"): True,
-             ("--free", "G", "--fix", "compliance=0"): False}
+             ("--free", "G", "--fix", "compliance=0"): False, ("--free", "G", "--start", "compliance=2e-4"): True}
     for extra, compliant in cases.items():
         args = build_parser().parse_args(["fit", "data.csv", *extra])
         model, values, free, _ = _fit_setup(args, curve)
