@@ -2,6 +2,8 @@
 models (Table III, sec. 5.1), the fitted Maxwell constants (Table IV), the Maxwell half-space
 closed form, and robustness over a box of inputs."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -213,3 +215,27 @@ def test_edge_refined_cycle_converges_at_first_order():
     assert 0.7 < order < 1.4
     assert d[1] < 0.1 * 0.01 * F[1].max()  # below a tenth of the recovery study's noise (1% of the peak)
     assert bulk < d[1] / 3.0
+
+
+def test_a_cut_back_step_does_not_end_in_a_collapsed_state():
+    """A case found in the recovery study (refinement 2 with edge elements of 0.1 um, the thesis
+    flat punch, 1 um at 5.1 um/s and back, probe steps of 0.04 um): at G 184.474 Pa, mu 31.190
+    Pa s a step before the peak fails and is cut back, and Newton used to converge there to a
+    spurious state (smallest det F 0.02, the surface nodes at the punch's corner folded) that
+    ran up to 5 pN below the force at G 184.546, mu 31.191 (0.04% away, no cut-back): 1.74 pN
+    RMS over the cycle, against 0.056 pN between the two points with probe steps of 0.01 um.
+    Steps that lose more than half of the smallest det F are now cut back again: the two
+    points' forces agree to 0.3 pN RMS."""
+    from fitting.data import ForceCurve
+    from fitting.model import IndentationModel
+
+    depth, speed = 1.0, 5.1
+    t = np.linspace(0.0, 2.0 * depth / speed, 25)
+    curve = ForceCurve(t, depth - np.abs(speed * t - depth), np.zeros_like(t), {"probe": "flat", "speed_um_per_s": speed})
+    start = {"G": 148.0, "mu": 40.3, "gamma": 31.0}
+    simulate = jax.jit(IndentationModel("maxwell", refinement=2, edge_size=0.1, max_depth_step=0.04).simulator(curve, start))
+    f = [np.asarray(simulate({"G": jnp.asarray(G), "mu": jnp.asarray(mu), "gamma": jnp.asarray(31.0)}))
+         for G, mu in ((184.54561314176533, 31.190583471880583), (184.4737459316283, 31.18987973893335))]
+    rms = float(np.sqrt(np.mean((f[1] - f[0]) ** 2)))
+    print("RMS between the two points:", rms, "pN")
+    assert np.all(np.isfinite(f)) and rms < 0.3

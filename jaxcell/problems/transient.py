@@ -66,6 +66,10 @@ class StepController(eqx.Module):
     safety: float = 0.9
     factor_min: float = 0.2
     factor_max: float = 5.0
+    # A converged step whose smallest det F falls below this fraction of the step's start is
+    # rejected and cut back: on coarse surface elements at a probe's corner, Newton can converge
+    # to a nearly collapsed (det F ~ 0.02), spurious state that no physical step reaches.
+    jacobian_drop: float = 0.5
     adaptive: bool = eqx.field(static=True, default=True)
 
 
@@ -213,6 +217,7 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
     init = dict(
         t=jnp.asarray(0.0), dt=jnp.asarray(dt0, dtype=float), x=x0, h=h0, r=r0, k=jnp.asarray(0), xs=xs, rs=rs, ls=ls,
         d=d0, give=d0 - load(0.0),
+        jmin=jax.lax.stop_gradient(problem.min_jacobian(x0 if instantaneous else x_rest)),
         acc=jnp.asarray(0), rej=jnp.asarray(0), code=jnp.asarray(code0), iters=jnp.asarray(it0), norm=jnp.asarray(norm0),
     )
 
@@ -232,7 +237,8 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
             problem, Step(program, dt, s["h"], suction(t_new)), s["x"], s["give"], solver, compliance
         )
         args = Step(d_new, dt, s["h"], suction(t_new))
-        converged = (code == ok) & (problem.min_jacobian(x_new) > 0.0)
+        j_new = jax.lax.stop_gradient(problem.min_jacobian(x_new))
+        converged = (code == ok) & (j_new > 0.0) & (j_new >= controller.jacobian_drop * s["jmin"])
         h_new = problem.updated_history(x_new, args)
         err = _error_norm(problem, x_new, args, h_new, controller)
         at_min = dt <= controller.dt_min * (1.0 + 1e-9)
@@ -268,6 +274,7 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
             ls=ls,
             d=keep(d_out, s["d"]),
             give=keep(jnp.where(saving_now, s["give"], d_new - program), s["give"]),
+            jmin=jnp.where(accept & ~saving_now, j_new, s["jmin"]),
             acc=s["acc"] + (accept & ~saving_now),
             rej=s["rej"] + (~accept),
             code=jnp.where(
