@@ -32,7 +32,7 @@ from jaxcell.solvers.linear import run_compiled
 from .data import ForceCurve
 from .checkpoint import CheckpointError, FitStore, code_version, decode_fit, encode_fit, fingerprint
 from .fit import CompiledResiduals, FitResult, fit_least_squares, joint_residuals
-from .model import EXTENSIONS, INSTRUMENT, IndentationModel, extension_start
+from .model import EXTENSIONS, INSTRUMENT, IndentationModel, extension_start, needs_compliant_probe
 from .residuals import summarise
 
 #: candidate effect -> (model extension or None for an instrument effect, its free parameters)
@@ -382,7 +382,7 @@ def diagnose(
         raise ParameterError(f"tie_bic = {tie_bic!r}; expected a BIC difference >= 0")
     names = [n for n in (DEFAULT_CANDIDATES if candidates is None else candidates)
              if CANDIDATES[n][0] is None or model.supports(CANDIDATES[n][0])]
-    superset = superset_model(model, names, compliance="compliance" in free or (values or {}).get("compliance", 0.0) != 0.0)
+    superset = superset_model(model, names, compliance=needs_compliant_probe(free, values))
     defaults = _absent(superset.defaults()) if model.model == "maxwell" else superset.defaults()
     values = {**defaults, **(values or {})}
     depth = np.concatenate([c.depth_um for c in curves])

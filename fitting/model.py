@@ -107,6 +107,12 @@ def material(model: str, values: dict, *, scheme: str = "exponential", finite_st
     raise ParameterError(f"model = {model!r}; expected one of {sorted(PARAMETERS)}")
 
 
+def needs_compliant_probe(free, values=None) -> bool:
+    """Whether a fit needs ``IndentationModel(compliant_probe=True)``: the compliance is among
+    the ``free`` parameters or set non-zero in ``values``."""
+    return "compliance" in free or (values or {}).get("compliance", 0.0) != 0.0
+
+
 @dataclasses.dataclass(frozen=True)
 class IndentationModel:
     """A cell on a substrate indented by ``probe`` (default: the thesis flat punch), on a mesh

@@ -288,7 +288,7 @@ def _load_curve(path, args):
 
 def _fit_setup(args, curve):
     """(model, starting values, free names, probe description) from the fit options."""
-    from fitting.model import INSTRUMENT, PARAMETERS, IndentationModel
+    from fitting.model import INSTRUMENT, PARAMETERS, IndentationModel, needs_compliant_probe
 
     known = {**PARAMETERS[args.model], **INSTRUMENT}
     free = tuple(filter(None, (t.strip() for t in args.free.split(","))))
@@ -314,7 +314,7 @@ def _fit_setup(args, curve):
             raise ValueError(f"{name} = {v} must be {'>= 0' if name == 'gamma' and name not in free else '> 0'}")
     probe, probe_info = _probe_from(args, curve.meta)
     # the compliant step is compiled only where the probe may give way
-    compliant = "compliance" in free or values["compliance"] != 0.0
+    compliant = needs_compliant_probe(free, values)
     if not compliant:
         del values["compliance"]
     model = IndentationModel(
