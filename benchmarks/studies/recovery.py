@@ -9,7 +9,8 @@
     python benchmarks/studies/recovery.py convergence    # the cycle's force on meshes 2-4 against refinement 5
     python benchmarks/studies/recovery.py edge-convergence  # the same on meshes refined at the punch's edge
     python benchmarks/studies/recovery.py focused [N [FIRST]]  # ``corrected`` with edge-refined meshes, seeds FIRST..N-1
-    python benchmarks/studies/recovery.py summary [focused|corrected] [N [FIRST]]  # a stored study's counts (FIRST <= seed < N)
+    python benchmarks/studies/recovery.py held [N [FIRST]]     # ``focused`` with one correction held for all seeds
+    python benchmarks/studies/recovery.py summary [focused|corrected|held] [N [FIRST]]  # a stored study's counts (FIRST <= seed < N)
 
 The data are simulated on a finer mesh than the fit uses (refinement 4 with probe steps of
 0.02 um, against refinement 3 with 0.04 um; exponential update; thesis flat punch, 1 um at 5.1 um/s and back,
@@ -274,6 +275,86 @@ def focused(n=20, G=185.0, mu=31.0, first=0):
                     truth=(stored[0]["force_pN"], stored[0]["wall_s"]) if stored else None, first=first)
 
 
+#: the correction's probe points about its reference (log G, log mu offsets): the correction is
+#: their pointwise median, so one run that takes a cut-back branch (below) cannot set it
+CORRECTION_PROBES = ((0.0, 0.0), (0.01, -0.01), (-0.01, 0.01))
+
+
+def held(n=20, G=185.0, mu=31.0, first=0):
+    """``focused`` with one correction held for every seed. Retaking the correction at each
+    seed's own fit (``focused``) imports the correction mesh's jumps: a run whose step is cut
+    back can end on another branch at the punch's corner, up to 5 pN off over the unloading
+    (seed 57's legs: the correction's RMS 2.95, 4.32, 2.96 pN at points 0.04% apart), and such
+    a leg moves log mu by 1.5 of its sd. The correction's smooth change over the seeds' spread
+    is far smaller (its RMS stays 2.95 +- 0.03 pN over the legs without a jump), so it is taken
+    once: at the first seed's uncorrected fit, refitted once, then held, each time as the
+    pointwise median over ``CORRECTION_PROBES``. Data, noise draws, baseline noise and fits are
+    ``focused``'s. Saved after every seed to ``recovery_held.json``."""
+    import jax
+    import jax.numpy as jnp
+
+    path = os.path.join(HERE, "results", "recovery_held.json")
+    focused_state = _load(os.path.join(HERE, "results", "recovery_focused.json"))
+    state = _load(path) or {"data_model": focused_state["data_model"], "correction_model": _model_label(EDGE_CORRECTION_MODEL),
+                            "fit_model": _model_label(FIT_MODEL), "truth_force_pN": focused_state["truth_force_pN"], "seeds": []}
+    truth = np.asarray(state["truth_force_pN"])
+    curve = _cycle()
+    start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
+    fine = jax.jit(EDGE_CORRECTION_MODEL.simulator(curve, start))
+    coarse = jax.jit(FIT_MODEL.simulator(curve, start))
+    sigma_true = NOISE * float(truth.max())
+    label = "cycle, G and mu free, one held correction from the edge-refined mesh, baseline noise"
+
+    def residual_for(seed):
+        data = _noisy(truth, curve, seed)
+        return CompiledResiduals(FIT_MODEL.residuals(data, start), start, offset=np.zeros(truth.size))
+
+    def correction_at(point):
+        runs = []
+        for dg, dm in CORRECTION_PROBES:
+            v = {"G": jnp.asarray(point["G"] * np.exp(dg)), "mu": jnp.asarray(point["mu"] * np.exp(dm)), "gamma": jnp.asarray(31.0)}
+            runs.append(np.asarray(fine(v)) - np.asarray(coarse(v)))
+        runs = np.array(runs)
+        med = np.median(runs, axis=0)
+        return med, [float(np.sqrt(np.mean(r**2))) for r in runs], [float(np.sqrt(np.mean((r - med) ** 2))) for r in runs]
+
+    if "correction_pN" not in state:
+        t0 = time.perf_counter()
+        residual = residual_for(first)
+        point = dict(start)
+        point.update(fit_least_squares(residual, point, ("G", "mu"), rtol=RTOL, atol=RTOL).values)
+        legs = []
+        for _ in range(2):
+            corr, rms, off = correction_at(point)
+            legs.append({"at": {k: point[k] for k in ("G", "mu")}, "probe_rms_pN": rms, "probe_off_median_rms_pN": off})
+            print(json.dumps(legs[-1]), flush=True)
+            if len(legs) == 1:
+                point.update(fit_least_squares(residual.with_offset(-corr), point, ("G", "mu"), rtol=RTOL, atol=RTOL).values)
+        state.update({"correction_pN": corr.tolist(), "correction_legs": legs, "correction_wall_s": time.perf_counter() - t0})
+        _save(path, state)
+    correction = np.asarray(state["correction_pN"])
+    records = state["seeds"]
+    point = dict(start)
+    point.update({k: state["correction_legs"][-1]["at"][k] for k in ("G", "mu")})
+    done = {r["seed"] for r in records}
+    for seed in range(first, n):
+        if seed in done:
+            continue
+        noise = _baseline_noise(sigma_true, seed)
+        t0 = time.perf_counter()
+        res = fit_least_squares(residual_for(seed).with_offset(-correction), point, ("G", "mu"), rtol=RTOL, atol=RTOL, noise=noise)
+        rec = _record(res, {"G": G, "mu": mu}, seed, label, time.perf_counter() - t0)
+        rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise})
+        residual_quantile = t_quantile_95(res.dof) * res.noise / noise[0]
+        rec["truth_in_ci95_residual_noise"] = all(_covers(rec, {"G": G, "mu": mu}, residual_quantile).values())
+        records.append(rec)
+        _save(path, state)
+        print(json.dumps(rec), flush=True)
+    state["summary"] = _summary(records, G, mu)
+    _save(path, state)
+    print(json.dumps(state["summary"]), flush=True)
+
+
 def _model_label(model) -> dict:
     return {"refinement": model.refinement, "edge_size_um": model.edge_size, "max_depth_step_um": model.max_depth_step}
 
@@ -529,10 +610,12 @@ if __name__ == "__main__":
         edge_convergence()
     elif what == "focused":
         focused(int(sys.argv[2]) if len(sys.argv) > 2 else 20, first=int(sys.argv[3]) if len(sys.argv) > 3 else 0)
+    elif what == "held":
+        held(int(sys.argv[2]) if len(sys.argv) > 2 else 20, first=int(sys.argv[3]) if len(sys.argv) > 3 else 0)
     elif what == "summary":
         print(json.dumps(summary(f"recovery_{sys.argv[2] if len(sys.argv) > 2 else 'focused'}.json",
                                  int(sys.argv[3]) if len(sys.argv) > 3 else None,
                                  first=int(sys.argv[4]) if len(sys.argv) > 4 else 0), indent=1))
     else:
         sys.exit(f"recovery.py: unknown study {what!r}; expected seeds, table-iv, coverage, refit, linear, corrected, "
-                 "convergence, edge-convergence, focused or summary")
+                 "convergence, edge-convergence, focused, held or summary")
