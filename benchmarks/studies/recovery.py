@@ -247,6 +247,16 @@ def _baseline_noise(sigma, seed):
     return float(np.sqrt(r @ r / dof)), dof
 
 
+def _baseline_noise_record(res, truth, seed, label, wall, noise):
+    """``_record`` of a fit whose intervals use the baseline's ``noise`` (sigma, dof), with the
+    count of the same fit's intervals with the noise from its residuals (Student's t at m - 2)."""
+    rec = _record(res, truth, seed, label, wall)
+    rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise})
+    residual_quantile = t_quantile_95(res.dof) * res.noise / noise[0]  # in units of the baseline-noise sd
+    rec["truth_in_ci95_residual_noise"] = all(_covers(rec, truth, residual_quantile).values())
+    return rec
+
+
 def corrected(n=20, G=185.0, mu=31.0):
     """The seeds study without the mesh bias and with the noise measured apart from the fit
     (the two causes ``linear`` found of the seeds' 17 of 20): data at refinement 5 with probe
@@ -294,9 +304,11 @@ def held(n=20, G=185.0, mu=31.0, first=0):
     import jax.numpy as jnp
 
     path = os.path.join(HERE, "results", "recovery_held.json")
-    focused_state = _load(os.path.join(HERE, "results", "recovery_focused.json"))
-    state = _load(path) or {"data_model": focused_state["data_model"], "correction_model": _model_label(EDGE_CORRECTION_MODEL),
-                            "fit_model": _model_label(FIT_MODEL), "truth_force_pN": focused_state["truth_force_pN"], "seeds": []}
+    state = _load(path)
+    if not state:  # the data are focused's stored curve
+        data = _load(os.path.join(HERE, "results", "recovery_focused.json"))
+        state = {"data_model": data["data_model"], "correction_model": _model_label(EDGE_CORRECTION_MODEL),
+                 "fit_model": _model_label(FIT_MODEL), "truth_force_pN": data["truth_force_pN"], "seeds": []}
     truth = np.asarray(state["truth_force_pN"])
     curve = _cycle()
     start = {"G": 0.8 * G, "mu": 1.3 * mu, "gamma": 31.0}
@@ -343,10 +355,7 @@ def held(n=20, G=185.0, mu=31.0, first=0):
         noise = _baseline_noise(sigma_true, seed)
         t0 = time.perf_counter()
         res = fit_least_squares(residual_for(seed).with_offset(-correction), point, ("G", "mu"), rtol=RTOL, atol=RTOL, noise=noise)
-        rec = _record(res, {"G": G, "mu": mu}, seed, label, time.perf_counter() - t0)
-        rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise})
-        residual_quantile = t_quantile_95(res.dof) * res.noise / noise[0]
-        rec["truth_in_ci95_residual_noise"] = all(_covers(rec, {"G": G, "mu": mu}, residual_quantile).values())
+        rec = _baseline_noise_record(res, {"G": G, "mu": mu}, seed, label, time.perf_counter() - t0, noise)
         records.append(rec)
         _save(path, state)
         print(json.dumps(rec), flush=True)
@@ -405,11 +414,8 @@ def _corrected_fits(name, data_model, correction_model, n, G, mu, label, truth=N
             point = dict(res.values)
             if moved < RETAKE_TOL:
                 break
-        rec = _record(res, {"G": G, "mu": mu}, seed, label, time.perf_counter() - t0)
-        rec.update({"baseline_noise_pN": noise[0], "baseline_dof": noise[1], "residual_noise_pN": res.noise, "legs": legs})
-        # the same fit's intervals with the noise from its residuals (Student's t at m - 2 dof)
-        residual_quantile = t_quantile_95(res.dof) * res.noise / noise[0]  # in units of the baseline-noise sd
-        rec["truth_in_ci95_residual_noise"] = all(_covers(rec, {"G": G, "mu": mu}, residual_quantile).values())
+        rec = _baseline_noise_record(res, {"G": G, "mu": mu}, seed, label, time.perf_counter() - t0, noise)
+        rec["legs"] = legs
         records.append(rec)
         _save(path, state)
         print(json.dumps({k: v for k, v in rec.items() if k != "legs"}), flush=True)
