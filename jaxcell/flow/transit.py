@@ -66,7 +66,7 @@ def _crossing(times, values, level) -> float | None:
 class _Case(eqx.Module):
     """One transit's geometry, mesh and march settings (host side)."""
 
-    surface: Constriction
+    surface: object  # the contact surface (contact.Constriction for a transit)
     mesh: object
     layout: object
     inside: np.ndarray
@@ -77,18 +77,29 @@ class _Case(eqx.Module):
 def _prepare(material, *, tension, pressure_drop, capillary_radius, min_radius, curvature_radius, cell_radius,
              viscosity, delta, start_gap, upstream, downstream, refinement, target_displacement, dt,
              tension_law="isotropic", tube_elements=None) -> _Case:
-    dp = float(check_positive("pressure_drop", pressure_drop, unit="Pa"))
-    a = float(check_positive("cell_radius", cell_radius, unit="um"))
     surface = Constriction(min_radius, curvature_radius, capillary_radius, delta)
     l = float(surface.half_length)
-    Rc = float(capillary_radius)
+    a = float(check_positive("cell_radius", cell_radius, unit="um"))
+    gap = 0.5 * a if start_gap is None else float(check_positive("start_gap", start_gap, unit="um"))
+    z1 = l + 2.0 * a + (4.0 * float(capillary_radius) if downstream is None else float(downstream))
+    return _case(surface, material, tension=tension, pressure_drop=pressure_drop, capillary_radius=capillary_radius,
+                 cell_radius=a, front_z=-l - gap, z1=z1, viscosity=viscosity, upstream=upstream, refinement=refinement,
+                 target_displacement=target_displacement, dt=dt, tension_law=tension_law, tube_elements=tube_elements)
+
+
+def _case(surface, material, *, tension, pressure_drop, capillary_radius, cell_radius, front_z, z1, viscosity,
+          upstream, refinement, target_displacement, dt, tension_law, tube_elements=None) -> _Case:
+    """The mesh and march settings of a spherical cell whose leading edge starts at ``front_z``
+    (um) in the straight capillary upstream of the contact ``surface``, in a segment that ends
+    at ``z1`` downstream and begins ``upstream`` (default 4 capillary radii) behind the cell."""
+    dp = float(check_positive("pressure_drop", pressure_drop, unit="Pa"))
+    a = float(check_positive("cell_radius", cell_radius, unit="um"))
+    Rc = float(check_positive("capillary_radius", capillary_radius, unit="um"))
     if not a < 0.9 * Rc:
         raise ParameterError(f"cell_radius = {a:g} um must be below 0.9 x capillary_radius = {0.9 * Rc:g} um "
                              "(the cell starts in the straight capillary with a plasma gap)")
-    gap = 0.5 * a if start_gap is None else float(check_positive("start_gap", start_gap, unit="um"))
-    zc = -l - gap - a
+    zc = float(front_z) - a
     z0 = zc - a - (4.0 * Rc if upstream is None else float(upstream))
-    z1 = l + 2.0 * a + (4.0 * Rc if downstream is None else float(downstream))
     mesh, layout = capillary_with_cell(surface.wall_radius, z0, z1, a, zc, refinement=refinement,
                                        tube_elements=tube_elements)
     inside = np.zeros(mesh.n_elements, dtype=bool)
