@@ -8,6 +8,7 @@ import pytest
 from jaxcell._validate import ParameterError
 from jaxcell.flow.entry import _tangent_sphere, laplace_entry_equilibrium, laplace_entry_threshold, tube_entry
 from jaxcell.materials import newtonian
+from jaxcell.solvers.newton import SolverError
 
 GEOMETRY = dict(capillary_radius=1.25, tube_radius=0.5, entrance_radius=2.0)
 
@@ -27,7 +28,7 @@ def _profile_volume(z_rear, z_front, Rt, ac, n=400001):
 def test_the_laplace_threshold_is_the_largest_pressure_a_drop_of_the_cells_volume_holds():
     """At the threshold the drop (rear sphere, arc, front sphere) has the cell's volume, found
     by brute-force quadrature (1e-6); no front position along the entrance arc holds more
-    pressure (a 300-point scan); the threshold lies below Eq. 2.1 (the rear is smaller than
+    pressure (a 300-point scan of the whole path); the threshold lies below Eq. 2.1 (the rear is smaller than
     the cell) and tends to it as the tube narrows (the drop's share inside vanishes)."""
     res = laplace_entry_threshold(tension=1.0, cell_radius=1.0, **GEOMETRY)
     Rt, ac = GEOMETRY["tube_radius"], GEOMETRY["entrance_radius"]
@@ -38,12 +39,25 @@ def test_the_laplace_threshold_is_the_largest_pressure_a_drop_of_the_cells_volum
     assert _profile_volume(z_r, z_f, Rt, ac) == pytest.approx(4.0 * np.pi / 3.0, rel=1e-6)
     assert res["front_radius_um"] == pytest.approx(_tangent_sphere(z_f, Rt, ac)[1], rel=1e-12)
     assert 2.0 * (1.0 / res["front_radius_um"] - 1.0 / res["rear_radius_um"]) == pytest.approx(res["threshold_Pa"], rel=1e-12)
-    # the scan: the pressure at each front position, with the rear found by the brute-force volume
+    # the tangent sphere on its own: its centre on the axis, its distance to the arc's centre
+    # (Rt + a_c, 0) equal to a_c + its radius, and the arc's point between them on it
+    for z in (-1.0, -0.3, 0.0):
+        c, rad = _tangent_sphere(z, Rt, ac)
+        assert np.hypot(Rt + ac, c) == pytest.approx(ac + rad, rel=1e-12)
+        point = np.array([0.0, c]) + rad / (ac + rad) * np.array([Rt + ac, -c])
+        assert point[1] == pytest.approx(z, abs=1e-12)
+        assert point[0] == pytest.approx(Rt + ac - np.sqrt(ac**2 - z**2), rel=1e-12)
+    # the scan: the pressure at every front position of the path, with the rear found by the
+    # brute-force volume (the path starts where the sphere touching the arc is the cell's size)
     from scipy.optimize import brentq
 
+    from jaxcell.contact import NarrowingTube
+
+    l = float(NarrowingTube(Rt, ac, GEOMETRY["capillary_radius"], 0.0).taper_length)
+    start = brentq(lambda z: _tangent_sphere(z, Rt, ac)[1] - 1.0, -l, 0.0)
     scan = []
-    for z in np.linspace(-0.3, 0.0, 300):
-        z_rear = brentq(lambda zr: _profile_volume(zr, z, Rt, ac, 20001) - 4.0 * np.pi / 3.0, -1.5, z - 1e-9)
+    for z in np.linspace(start + 1e-6, 0.0, 300):
+        z_rear = brentq(lambda zr: _profile_volume(zr, z, Rt, ac, 20001) - 4.0 * np.pi / 3.0, -l, z - 1e-9)
         scan.append(2.0 * (1.0 / _tangent_sphere(z, Rt, ac)[1] - 1.0 / _tangent_sphere(z_rear, Rt, ac)[1]))
     assert max(scan) <= res["threshold_Pa"] * (1 + 1e-6)
     assert max(scan) == pytest.approx(res["threshold_Pa"], rel=1e-4)
@@ -63,8 +77,13 @@ def test_the_laplace_threshold_is_the_largest_pressure_a_drop_of_the_cells_volum
 
 
 def test_bad_entry_geometry_is_named():
-    with pytest.raises(ParameterError, match="capillary_radius"):
+    with pytest.raises(ParameterError, match="capillary_radius = 2.5 um is outside the valid range"):
         laplace_entry_threshold(tension=1.0, cell_radius=1.0, capillary_radius=2.5, tube_radius=0.5, entrance_radius=1.0)
+    with pytest.raises(ParameterError, match="tube_radius = -0.5"):
+        laplace_entry_threshold(tension=1.0, cell_radius=1.0, capillary_radius=1.25, tube_radius=-0.5, entrance_radius=2.0)
+    for a in (0.4, 1.6):  # narrower than the tube, wider than the capillary
+        with pytest.raises(ParameterError, match=f"cell_radius = {a:g} um must lie between tube_radius"):
+            laplace_entry_threshold(tension=1.0, cell_radius=a, **GEOMETRY)
     with pytest.raises(ParameterError, match="tension"):
         laplace_entry_threshold(tension=-1.0, cell_radius=1.0, **GEOMETRY)
     with pytest.raises(ParameterError, match="pressure_drop = 2 Pa must be below the entry threshold"):
@@ -106,3 +125,13 @@ def test_a_newtonian_drop_held_at_the_entrance_takes_the_laplace_shape_as_the_fi
     assert extrapolated == pytest.approx(static["front_z_um"], abs=0.02)
     entered = _entry(1.1, 0.025)
     assert entered.entered is True and entered.times[-1] < 20.0
+
+
+def test_a_march_that_runs_out_of_steps_says_so():
+    """Out of steps before t_end and short of the tube: an error that names max_steps and the
+    time reached, raised, or returned with throw=False (entered None), never a silent result."""
+    kw = dict(tension=1.0, pressure_drop=1.0, cell_radius=1.0, t_end=20.0, refinement=2, max_steps=2, **GEOMETRY)
+    with pytest.raises(SolverError, match="max_steps = 2 reached at t = "):
+        tube_entry(newtonian(1.0), **kw)
+    r = tube_entry(newtonian(1.0), throw=False, **kw)
+    assert r.entered is None and "max_steps = 2" in r.error and len(r.times) == 3

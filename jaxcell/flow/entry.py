@@ -14,7 +14,7 @@ import equinox as eqx
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from .._validate import ParameterError, check_positive
+from .._validate import ParameterError, check_nonnegative, check_positive, check_range
 from ..contact.obstacles import NarrowingTube
 from ..mesh.capillary import check_plasma_quality
 from ..solvers.newton import SolverError
@@ -24,12 +24,33 @@ from .stokes import PLASMA_VISCOSITY
 from .transit import _case
 
 
+def _tube(tube_radius, entrance_radius, capillary_radius, delta, cell_radius) -> NarrowingTube:
+    """The ``NarrowingTube`` of these radii (um), checked under the names of ``tube_entry``."""
+    Rt = float(check_positive("tube_radius", tube_radius, unit="um"))
+    ac = float(check_positive("entrance_radius", entrance_radius, unit="um"))
+    check_range("capillary_radius", capillary_radius, Rt, Rt + ac, low_open=True, high_open=True, unit="um")
+    d = float(check_nonnegative("delta", delta, unit="um"))
+    if not ac > d:
+        raise ParameterError(f"entrance_radius = {ac:g} um must exceed delta = {d:g} um")
+    a = float(check_positive("cell_radius", cell_radius, unit="um"))
+    if not Rt < a < float(capillary_radius):
+        raise ParameterError(f"cell_radius = {a:g} um must lie between tube_radius = {Rt:g} and capillary_radius = "
+                             f"{float(capillary_radius):g} um (wider than the tube it is to enter, narrower than the capillary it comes from)")
+    return NarrowingTube(Rt, ac, float(capillary_radius), d)
+
+
+class _MeshFailure(Exception):
+    """The moving mesh degenerated (a result of the march, not of the input)."""
+
+
 class EntryResult(eqx.Module):
     """Times (s), the leading and trailing edges' z (um), the tip velocity (um/s) and the
     volumes (um^3) at the start and after each step; ``entered``: True once the leading edge is
     more than a quarter tube radius beyond the furthest static front (a hemisphere of the tube's
     radius at the entrance), False if the cell settled short of it (its front moved less than
-    ``settle_tol`` cell radii over the last tenth of the run), None if undecided by ``t_end``."""
+    ``settle_tol`` cell radii over the last tenth of the run), None if undecided by ``t_end``.
+    (The hemisphere bounds the static fronts of a drop of constant tension; an elastic cell
+    can be held with its front further in.)"""
 
     times: np.ndarray
     front_z: np.ndarray
@@ -56,14 +77,15 @@ def tube_entry(
     leading edge starts ``start_gap`` (default half a cell radius) before the narrowing; the
     tube runs ``tube_length`` (default room for the whole cell and four tube radii) past the
     entrance. The march stops when the cell has entered (see ``EntryResult``) or at ``t_end``
-    (s). A march that fails (a Newton failure after its cut-backs, or the moving mesh
+    (s). A march that fails (a Newton failure after its cut-backs; the moving mesh
     degenerating: a Newtonian drop held at the entrance circulates, driven by the shear of the
-    plasma leaking past it, and its Lagrangian mesh shears without end) raises, or with
-    ``throw=False`` returns the steps before the failure with ``error`` set and ``entered`` None."""
+    plasma leaking past it, and its Lagrangian mesh shears without end; ``max_steps`` reached
+    short of both ends) raises ``SolverError``, or with ``throw=False`` returns the steps before
+    the failure with ``error`` set and ``entered`` None. Bad input always raises."""
     t_end = float(check_positive("t_end", t_end, unit="s"))
-    a = float(check_positive("cell_radius", cell_radius, unit="um"))
-    Rt = float(check_positive("tube_radius", tube_radius, unit="um"))
-    surface = NarrowingTube(tube_radius, entrance_radius, capillary_radius, delta)
+    settle_tol = float(check_positive("settle_tol", settle_tol))
+    surface = _tube(tube_radius, entrance_radius, capillary_radius, delta, cell_radius)
+    a, Rt = float(cell_radius), float(tube_radius)
     gap = 0.5 * a if start_gap is None else float(check_positive("start_gap", start_gap, unit="um"))
     length = 4.0 * a**3 / (3.0 * Rt**2) + 4.0 * Rt if tube_length is None else float(
         check_positive("tube_length", tube_length, unit="um"))
@@ -80,8 +102,11 @@ def tube_entry(
     times, outlines, volumes = [0.0], [start[layout.surface]], [region_integral(start, cell_elements)]
 
     def motion(x):
-        out = layout.nodes(x)
-        check_plasma_quality(mesh, out)
+        try:
+            out = layout.nodes(x)
+            check_plasma_quality(mesh, out)
+        except ParameterError as exc:
+            raise _MeshFailure(str(exc)) from None
         return out
 
     def stop(t, x):  # called after every accepted step: the record survives a failure
@@ -94,10 +119,12 @@ def tube_entry(
     try:
         simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
                               target_displacement=case.step, max_dt=0.05 * t_end, **case.setup_args)
-    except (ParameterError, SolverError) as exc:
-        if throw:
-            raise
-        error = f"at t = {times[-1]:.4g} s (step {len(times) - 1}): {exc}"
+    except (_MeshFailure, SolverError) as exc:
+        error = f"tube_entry: at t = {times[-1]:.4g} s (step {len(times) - 1}): {exc}"
+    if error is None and times[-1] < t_end and float(np.max(outlines[-1][:, 1])) <= passed:
+        error = f"tube_entry: max_steps = {max_steps} reached at t = {times[-1]:.4g} s, before t_end = {t_end:g} s"
+    if error is not None and throw:
+        raise SolverError(error)
     times, outline = np.asarray(times), np.asarray(outlines)
     front, rear = outline[:, :, 1].max(axis=1), outline[:, :, 1].min(axis=1)
     entered = None
@@ -139,22 +166,22 @@ def _laplace_path(tension, cell_radius, tube_radius, entrance_radius, capillary_
     front radius, rear radius, rear contact z), the first front contact z of the path). The
     path is parametrised by where the front cap touches the entrance arc (z <= 0, um)."""
     gamma = float(check_positive("tension", tension, unit="pN/um"))
-    a = float(check_positive("cell_radius", cell_radius, unit="um"))
-    surface = NarrowingTube(tube_radius, entrance_radius, capillary_radius, 0.0)
-    Rt, ac, l = float(tube_radius), float(entrance_radius), float(surface.taper_length)
+    surface = _tube(tube_radius, entrance_radius, capillary_radius, 0.0, cell_radius)
+    a, Rt, ac, l = float(cell_radius), float(tube_radius), float(entrance_radius), float(surface.taper_length)
+    Rc = float(capillary_radius)
     v0 = 4.0 * np.pi * a**3 / 3.0
 
     def rear_at(z_front):
         vol = lambda z: _drop_volume(z, z_front, Rt, ac) - v0  # noqa: E731
         if vol(-l) < 0.0:
-            raise ParameterError(f"the rear of a cell of radius {a:g} um would reach past the entrance arc to the "
-                                 f"capillary wall (capillary_radius = {float(capillary_radius):g} um)")
+            raise ParameterError(f"cell_radius = {a:g} um is too large for capillary_radius = {Rc:g} um: the rear of "
+                                 "the held drop would reach past the entrance arc")
         return brentq(vol, -l, z_front, xtol=1e-14)
 
     def pressure(z_front):
         _, rf = _tangent_sphere(z_front, Rt, ac)
         z_rear = rear_at(z_front)
-        _, rho = _tangent_sphere(z_rear, Rt, ac)
+        _, rho = _tangent_sphere(z_rear, Rt, ac)  # rho <= a < capillary_radius: the rear stays clear of the wall
         return 2.0 * gamma * (1.0 / rf - 1.0 / rho), rf, rho, z_rear
 
     # the drop touches the arc with its front where the sphere touching it there is smaller than the cell
