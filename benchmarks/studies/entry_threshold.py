@@ -8,7 +8,7 @@ The drop: radius 1 um, viscosity 1 Pa s, tension 1 pN/um; capillary 1.25 um, ent
 2 um, tube 0.5 um (contact-surface radii); refinement 3. A run "enters" when its front passes
 1.25 tube radii into the tube within 20 s (20 relaxation times mu a / gamma), and is "held"
 if it has not by then; a run whose mesh degenerates first (the held drop circulates, see
-``flow.entry.tube_entry``) is undecided and ends that film's bisection. The film between
+``flow.entry.tube_entry``) is undecided: the bisection then tries once each the midpoints on either side of it and stops. The film between
 the contact surface and the wall (delta) carries the plasma that leaks past the stuck drop,
 and its shear pushes the drop in, so the threshold is bracketed at delta 0.05, 0.025 and
 0.0125 um (as fractions of the Young-Laplace threshold). The held drop's front at 0.85 of the
@@ -110,7 +110,14 @@ def main():
         for _ in range(ITERATIONS):
             mid = round(0.5 * (low + high), 10)
             rec = once(delta, mid)
-            if rec["outcome"] == "failed":  # undecided: the bracket so far stands
+            if rec["outcome"] == "failed":  # undecided: one more step on either side of it, then stop
+                for side in (0.5 * (low + mid), 0.5 * (mid + high)):
+                    side = round(side, 10)
+                    out = once(delta, side)["outcome"]
+                    if out == "entered":
+                        high = min(high, side)
+                    elif out == "held":
+                        low = max(low, side)
                 break
             if rec["outcome"] == "entered":
                 high = mid
