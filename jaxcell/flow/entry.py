@@ -121,12 +121,12 @@ def tube_entry(
                               target_displacement=case.step, max_dt=0.05 * t_end, **case.setup_args)
     except (_MeshFailure, SolverError) as exc:
         error = f"tube_entry: at t = {times[-1]:.4g} s (step {len(times) - 1}): {exc}"
-    if error is None and times[-1] < t_end and float(np.max(outlines[-1][:, 1])) <= passed:
+    times, outline = np.asarray(times), np.asarray(outlines)
+    front, rear = outline[:, :, 1].max(axis=1), outline[:, :, 1].min(axis=1)
+    if error is None and times[-1] < t_end and front[-1] <= passed:
         error = f"tube_entry: max_steps = {max_steps} reached at t = {times[-1]:.4g} s, before t_end = {t_end:g} s"
     if error is not None and throw:
         raise SolverError(error)
-    times, outline = np.asarray(times), np.asarray(outlines)
-    front, rear = outline[:, :, 1].max(axis=1), outline[:, :, 1].min(axis=1)
     entered = None
     if front[-1] > passed:
         entered = True
@@ -190,6 +190,12 @@ def _laplace_path(tension, cell_radius, tube_radius, entrance_radius, capillary_
     return pressure, lo + 1e-9 * l
 
 
+def _path_maximum(pressure, lo):
+    """(the largest pressure along the path from front contact ``lo`` to 0, its front contact z)."""
+    best = minimize_scalar(lambda z: -pressure(z)[0], bounds=(lo, 0.0), method="bounded", options=dict(xatol=-1e-10 * lo))
+    return max((pressure(z)[0], z) for z in (best.x, 0.0))
+
+
 def laplace_entry_threshold(*, tension: float, cell_radius: float, tube_radius: float, entrance_radius: float,
                             capillary_radius: float) -> dict:
     """The smallest pressure drop (Pa) that pushes a drop of constant ``tension`` (pN/um) and
@@ -202,9 +208,7 @@ def laplace_entry_threshold(*, tension: float, cell_radius: float, tube_radius: 
     Returns ``threshold_Pa``, ``rear_radius_um`` and ``front_radius_um`` there, where the front
     touches the arc (``front_contact_z_um``), and ``eq_2_1_Pa`` = 2 gamma (1/R_tube - 1/R_cell)."""
     pressure, lo = _laplace_path(tension, cell_radius, tube_radius, entrance_radius, capillary_radius)
-    l = -lo
-    best = minimize_scalar(lambda z: -pressure(z)[0], bounds=(lo, 0.0), method="bounded", options=dict(xatol=1e-10 * l))
-    dp, z = max((pressure(z)[0], z) for z in (best.x, 0.0))
+    dp, z = _path_maximum(pressure, lo)
     _, rf, rho, _ = pressure(z)
     return dict(threshold_Pa=float(dp), rear_radius_um=float(rho), front_radius_um=float(rf), front_contact_z_um=float(z),
                 eq_2_1_Pa=float(2.0 * float(tension) * (1.0 / float(tube_radius) - 1.0 / float(cell_radius))))
@@ -217,17 +221,16 @@ def laplace_entry_equilibrium(*, pressure_drop: float, tension: float, cell_radi
     2 gamma (1/R_front - 1/R_rear) equals it. Returns the front pole's and rear pole's z
     (``front_z_um``, ``rear_z_um``) and the two radii (um)."""
     dp = float(check_positive("pressure_drop", pressure_drop, unit="Pa"))
-    kw = dict(tension=tension, cell_radius=cell_radius, tube_radius=tube_radius, entrance_radius=entrance_radius,
-              capillary_radius=capillary_radius)
-    limit = laplace_entry_threshold(**kw)
-    if not dp < limit["threshold_Pa"]:
-        raise ParameterError(f"pressure_drop = {dp:g} Pa must be below the entry threshold {limit['threshold_Pa']:.6g} Pa "
-                             "(above it no static shape holds the drop)")
     pressure, lo = _laplace_path(tension, cell_radius, tube_radius, entrance_radius, capillary_radius)
-    if pressure(lo)[0] > dp:
-        raise ParameterError(f"pressure_drop = {dp:g} Pa is below {pressure(lo)[0]:.6g} Pa, where the drop first "
+    limit, z_max = _path_maximum(pressure, lo)
+    if not dp < limit:
+        raise ParameterError(f"pressure_drop = {dp:g} Pa must be below the entry threshold {limit:.6g} Pa "
+                             "(above it no static shape holds the drop)")
+    first = pressure(lo)[0]
+    if first > dp:
+        raise ParameterError(f"pressure_drop = {dp:g} Pa is below {first:.6g} Pa, where the drop first "
                              "touches the entrance arc with its front")
-    z = brentq(lambda z: pressure(z)[0] - dp, lo, limit["front_contact_z_um"], xtol=1e-14)
+    z = brentq(lambda z: pressure(z)[0] - dp, lo, z_max, xtol=1e-14)
     _, rf, rho, z_rear = pressure(z)
     Rt, ac = float(tube_radius), float(entrance_radius)
     c_f, _ = _tangent_sphere(z, Rt, ac)
