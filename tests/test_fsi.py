@@ -67,7 +67,8 @@ def test_a_step_whose_linear_solve_raises_is_cut_back(monkeypatch):
     result code. A coupled step that raises is cut back like one whose Newton solve fails: here
     the first try of the first step raises (a host callback standing in for the factorisation),
     so the march goes on from half the step, and its times are the halved step's multiples;
-    when every try raises, the error names the step, the time and the reason."""
+    when every try raises, the error names the step, the time and the reason, and carries the
+    steps accepted before it (``err.history``)."""
     import jax
     import jax.numpy as jnp
 
@@ -95,6 +96,26 @@ def test_a_step_whose_linear_solve_raises_is_cut_back(monkeypatch):
     assert calls[:2] == [pytest.approx(dt), pytest.approx(0.5 * dt)]
     np.testing.assert_allclose(h.times, [0.5 * dt, dt], rtol=1e-12)
     monkeypatch.setattr(fsi, "_coupled_step", lambda system, x0: raising(jnp.asarray(0.0)).block_until_ready())
-    with pytest.raises(SolverError, match=r"coupled step 0 at t = 0 s .*the linear solve failed \(RuntimeError: factorisation failed"):
+    with pytest.raises(SolverError, match=r"coupled step 0 at t = 0 s .*the linear solve failed \(RuntimeError: factorisation failed") as failed:
         simulate_cell_in_flow(mesh, inside, maxwell(1e3, 1e3), tension=GAMMA, dt=dt, n_steps=2,
                               end_pressures={"inlet": DP, "outlet": 0.0}, viscosity=MU, max_cutbacks=1)
+    assert failed.value.history.times.size == 0 and failed.value.history.surface.shape[0] == 0
+
+    # the first step is accepted, every try of the second raises: the error keeps the first
+    calls.clear()
+
+    def only_first_succeeds(system, x0):
+        calls.append(float(system.dt))
+        if len(calls) > 1:
+            raising(jnp.asarray(0.0)).block_until_ready()
+        return real(system, x0)
+
+    monkeypatch.setattr(fsi, "_coupled_step", only_first_succeeds)
+    with pytest.raises(SolverError, match=r"coupled step 1 at t = ") as failed:
+        simulate_cell_in_flow(mesh, inside, maxwell(1e3, 1e3), tension=GAMMA, dt=dt, n_steps=3,
+                              end_pressures={"inlet": DP, "outlet": 0.0}, viscosity=MU, max_cutbacks=1)
+    kept = failed.value.history
+    np.testing.assert_allclose(kept.times, [dt], rtol=1e-12)
+    assert kept.surface.shape[0] == kept.volumes.size == kept.centroid_velocity.size == 1
+    np.testing.assert_allclose(kept.volumes[0], h.volumes[0], rtol=1e-3)  # the same cell, a step on
+    assert np.all(np.isfinite(kept.final_nodes)) and not np.allclose(kept.final_nodes, np.asarray(mesh.nodes))

@@ -99,7 +99,6 @@ def tube_entry(
     cell_elements = np.asarray(mesh.elements)[case.inside]
     passed = 1.25 * Rt  # a static front reaches at most the hemisphere's pole, z = R_tube
     start = np.asarray(mesh.nodes, dtype=float)
-    times, outlines, volumes = [0.0], [start[layout.surface]], [region_integral(start, cell_elements)]
 
     def motion(x):
         try:
@@ -109,19 +108,20 @@ def tube_entry(
             raise _MeshFailure(str(exc)) from None
         return out
 
-    def stop(t, x):  # called after every accepted step: the record survives a failure
-        times.append(t)
-        outlines.append(x[layout.surface].copy())
-        volumes.append(region_integral(x, cell_elements))
+    def stop(t, x):
         return t >= t_end or float(np.max(x[layout.surface, 1])) > passed
 
     error = None
     try:
-        simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
-                              target_displacement=case.step, max_dt=0.05 * t_end, **case.setup_args)
+        h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
+                                  target_displacement=case.step, max_dt=0.05 * t_end, **case.setup_args)
     except (_MeshFailure, SolverError) as exc:
-        error = f"tube_entry: at t = {times[-1]:.4g} s (step {len(times) - 1}): {exc}"
-    times, outline = np.asarray(times), np.asarray(outlines)
+        h = exc.history  # the steps accepted before the failure
+        t_last = float(h.times[-1]) if h.times.size else 0.0
+        error = f"tube_entry: at t = {t_last:.4g} s (step {h.times.size}): {exc}"
+    times = np.concatenate([[0.0], h.times])
+    outline = np.concatenate([start[None, np.unique(layout.surface)], h.surface])  # the march's order: sorted ids
+    volumes = np.concatenate([[region_integral(start, cell_elements)], h.volumes])
     front, rear = outline[:, :, 1].max(axis=1), outline[:, :, 1].min(axis=1)
     if error is None and times[-1] < t_end and front[-1] <= passed:
         error = f"tube_entry: max_steps = {max_steps} reached at t = {times[-1]:.4g} s, before t_end = {t_end:g} s"
@@ -136,7 +136,7 @@ def tube_entry(
             entered = False
     return EntryResult(times=times, front_z=front, rear_z=rear,
                        tip_velocity=np.gradient(front, times) if times.size > 1 else np.zeros(1),
-                       volumes=np.asarray(volumes), min_gap_um=float(np.min(np.asarray(surface.signed_distance(outline)))),
+                       volumes=volumes, min_gap_um=float(np.min(np.asarray(surface.signed_distance(outline)))),
                        entrance_z=0.0, entered=entered, error=error)
 
 

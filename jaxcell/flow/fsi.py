@@ -212,7 +212,8 @@ def simulate_cell_in_flow(
     ``target_displacement`` (um) the step adapts so that the cell's largest nodal displacement
     per step is about that (at most doubling, up to ``max_dt``), and a step that moves it more
     than ``MAX_STEP_OVERSHOOT`` times that is retried shorter. A step whose Newton solve fails
-    is halved; after ``max_cutbacks`` retries the error says where and why.
+    is halved; after ``max_cutbacks`` retries the error says where and why. An error raised
+    during the march carries the accepted steps as ``err.history`` (a ``CellFlowHistory``).
     obstacle: a rigid surface the cell's surface nodes may not cross (frictionless penalty
     contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``).
     tension_law: how the tension acts (``forms.edge_tension_energy``)."""
@@ -229,48 +230,59 @@ def simulate_cell_in_flow(
     x = jnp.zeros(setup.system.pattern.n_dofs)
     times, shapes, volumes, speeds = [], [], [], []
     t, step_size = 0.0, float(dt)
-    for step in range(n_steps):
-        for cut in range(max_cutbacks + 1):
-            system = eqx.tree_at(lambda s: (s.nodes, s.history, s.dt), setup.system,
-                                 (jnp.asarray(nodes), history, jnp.asarray(step_size)))
-            jump = 0.0
-            out, why = run_compiled(lambda: _host_step(system, x))
-            if why:  # a singular factorisation raises rather than returning a code: cut back
-                reason, iters, norm = f"the linear solve failed ({why})", 0, float("nan")
-            else:
-                x_new, code, iters, norm, history_new, v = out
-                reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
-            if reason is None and target_displacement is not None:
-                # An implicit step sees the obstacle only at its end: a step far beyond the target
-                # can carry the cell past a throat it could not squeeze through. Retry it shorter.
-                jump = step_size * float(np.max(np.abs(v[cell_nodes])))
-                if jump > MAX_STEP_OVERSHOOT * target_displacement:
-                    reason = f"the cell moved {jump:.3g} um in one step, over {MAX_STEP_OVERSHOOT:g} x the target {target_displacement:.3g} um"
-            if reason is None:
+
+    def record():
+        surface = np.asarray(shapes) if shapes else np.zeros((0, np.asarray(setup.surface_nodes).size, 2))
+        return CellFlowHistory(np.asarray(times), surface, np.asarray(volumes), np.asarray(speeds), nodes)
+
+    try:
+        for step in range(n_steps):
+            for cut in range(max_cutbacks + 1):
+                system = eqx.tree_at(lambda s: (s.nodes, s.history, s.dt), setup.system,
+                                     (jnp.asarray(nodes), history, jnp.asarray(step_size)))
+                jump = 0.0
+                out, why = run_compiled(lambda: _host_step(system, x))
+                if why:  # a singular factorisation raises rather than returning a code: cut back
+                    reason, iters, norm = f"the linear solve failed ({why})", 0, float("nan")
+                else:
+                    x_new, code, iters, norm, history_new, v = out
+                    reason = None if int(code) == RESULTS.successful._value else RESULTS._index_to_message[int(code)]
+                if reason is None and target_displacement is not None:
+                    # An implicit step sees the obstacle only at its end: a step far beyond the target
+                    # can carry the cell past a throat it could not squeeze through. Retry it shorter.
+                    jump = step_size * float(np.max(np.abs(v[cell_nodes])))
+                    if jump > MAX_STEP_OVERSHOOT * target_displacement:
+                        reason = f"the cell moved {jump:.3g} um in one step, over {MAX_STEP_OVERSHOOT:g} x the target {target_displacement:.3g} um"
+                if reason is None:
+                    break
+                if cut == max_cutbacks:
+                    raise SolverError(f"coupled step {step} at t = {t:.4g} s (dt {step_size:.3g} s, cut back {cut} times): "
+                                      f"{reason} (residual {float(norm):.3g} pN after {int(iters)} iterations)")
+                step_size *= 0.5 if jump == 0.0 else max(0.05, 0.8 * target_displacement / jump)
+            x, history = x_new, history_new
+            speeds.append(region_integral(nodes, elements[inside], v[:, 1]) / region_integral(nodes, elements[inside]))
+            moved = nodes.copy()
+            moved[cell_nodes] += step_size * v[cell_nodes]
+            nodes = mesh_motion(moved)
+            t += step_size
+            times.append(t)
+            shapes.append(nodes[np.asarray(setup.surface_nodes)].copy())
+            volumes.append(region_integral(nodes, elements[inside]))
+            if progress is not None:
+                progress(step + 1, n_steps)
+            if stop is not None and stop(t, nodes):
                 break
-            if cut == max_cutbacks:
-                raise SolverError(f"coupled step {step} at t = {t:.4g} s (dt {step_size:.3g} s, cut back {cut} times): "
-                                  f"{reason} (residual {float(norm):.3g} pN after {int(iters)} iterations)")
-            step_size *= 0.5 if jump == 0.0 else max(0.05, 0.8 * target_displacement / jump)
-        x, history = x_new, history_new
-        speeds.append(region_integral(nodes, elements[inside], v[:, 1]) / region_integral(nodes, elements[inside]))
-        moved = nodes.copy()
-        moved[cell_nodes] += step_size * v[cell_nodes]
-        nodes = mesh_motion(moved)
-        t += step_size
-        times.append(t)
-        shapes.append(nodes[np.asarray(setup.surface_nodes)].copy())
-        volumes.append(region_integral(nodes, elements[inside]))
-        if progress is not None:
-            progress(step + 1, n_steps)
-        if stop is not None and stop(t, nodes):
-            break
-        if target_displacement is not None:
-            moved_by = step_size * float(np.max(np.abs(v[cell_nodes])))
-            step_size *= min(2.0, target_displacement / max(moved_by, 1e-300))
-            if max_dt is not None:
-                step_size = min(step_size, float(max_dt))
-    return CellFlowHistory(np.asarray(times), np.asarray(shapes), np.asarray(volumes), np.asarray(speeds), nodes)
+            if target_displacement is not None:
+                moved_by = step_size * float(np.max(np.abs(v[cell_nodes])))
+                step_size *= min(2.0, target_displacement / max(moved_by, 1e-300))
+                if max_dt is not None:
+                    step_size = min(step_size, float(max_dt))
+    except Exception as err:
+        # keep the accepted steps on the error (a failed step, a degenerated plasma mesh, a raising
+        # ``stop``), so that a long march that stops is not lost
+        err.history = record()
+        raise
+    return record()
 
 
 class MARCH(eqx.Enumeration):
