@@ -221,8 +221,8 @@ def simulate_cell_in_flow(
                           viscosity=viscosity, obstacle=obstacle, penalty_factor=penalty_factor,
                           contact_smoothing=contact_smoothing, tension_law=tension_law)  # checks the inputs but n_steps
     inside, n_steps = np.asarray(inside, dtype=bool), check_integer("n_steps", n_steps, 1)
-    elements = np.asarray(mesh.elements, dtype=np.int64)
-    cell_nodes, history = np.asarray(setup.cell_nodes), setup.system.history
+    cell_elements = np.asarray(mesh.elements, dtype=np.int64)[inside]
+    cell_nodes, surface_nodes, history = np.asarray(setup.cell_nodes), np.asarray(setup.surface_nodes), setup.system.history
     if mesh_motion is None:
         harmonic = HarmonicExtension(mesh, cell_nodes)
         mesh_motion = lambda x: harmonic(x[cell_nodes] - np.asarray(mesh.nodes)[cell_nodes])  # noqa: E731
@@ -232,7 +232,7 @@ def simulate_cell_in_flow(
     t, step_size = 0.0, float(dt)
 
     def record():
-        surface = np.asarray(shapes) if shapes else np.zeros((0, np.asarray(setup.surface_nodes).size, 2))
+        surface = np.asarray(shapes) if shapes else np.zeros((0, surface_nodes.size, 2))
         return CellFlowHistory(np.asarray(times), surface, np.asarray(volumes), np.asarray(speeds), nodes)
 
     try:
@@ -260,14 +260,14 @@ def simulate_cell_in_flow(
                                       f"{reason} (residual {float(norm):.3g} pN after {int(iters)} iterations)")
                 step_size *= 0.5 if jump == 0.0 else max(0.05, 0.8 * target_displacement / jump)
             x, history = x_new, history_new
-            speeds.append(region_integral(nodes, elements[inside], v[:, 1]) / region_integral(nodes, elements[inside]))
+            speeds.append(region_integral(nodes, cell_elements, v[:, 1]) / region_integral(nodes, cell_elements))
             moved = nodes.copy()
             moved[cell_nodes] += step_size * v[cell_nodes]
             nodes = mesh_motion(moved)
             t += step_size
             times.append(t)
-            shapes.append(nodes[np.asarray(setup.surface_nodes)].copy())
-            volumes.append(region_integral(nodes, elements[inside]))
+            shapes.append(nodes[surface_nodes].copy())
+            volumes.append(region_integral(nodes, cell_elements))
             if progress is not None:
                 progress(step + 1, n_steps)
             if stop is not None and stop(t, nodes):
