@@ -265,3 +265,27 @@ def test_a_batch_of_transits_is_sharded_over_several_local_devices():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", _SHARDED_TRANSITS], capture_output=True, text=True, env=env, timeout=600)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+
+
+def test_a_failed_host_transit_with_throw_false_keeps_its_steps():
+    """The host march's failure with ``throw=False``: the result carries the error (the plasma
+    mesh degenerates in the throat of half the cell's radius at refinement 1) and the steps
+    accepted before it, the same steps and times as the compiled march's failed case (to 1e-9);
+    with ``throw=True`` the same case raises, and bad input raises whatever ``throw`` is."""
+    from jaxcell.flow.transit import transit_batch
+
+    common = dict(capillary_radius=1.5, cell_radius=1.0, refinement=1, target_displacement=0.1)
+    case = dict(material=maxwell(100.0, 10.0), tension=1.0, pressure_drop=4.0, min_radius=0.5, curvature_radius=2.0,
+                delta=0.05)
+    host = transit(**case, **common, throw=False)
+    (compiled,) = transit_batch([case], **common, throw=False)
+    assert host.error is not None and "degenerated" in host.error and "element" in host.error
+    assert compiled.error is not None and "degenerated" in compiled.error
+    assert not host.completed and host.transit_time_s is None
+    assert len(host.times) > 2 and len(host.times) == len(compiled.times)
+    np.testing.assert_allclose(host.times, compiled.times, rtol=1e-9)
+    np.testing.assert_allclose(host.front_z, compiled.front_z, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ParameterError, match="degenerated"):
+        transit(**case, **common)
+    with pytest.raises(ParameterError, match="min_radius"):
+        transit(**dict(case, min_radius=-1.0), **common, throw=False)

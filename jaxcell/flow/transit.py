@@ -143,7 +143,7 @@ def transit(
     start_gap: float | None = None,
     upstream: float | None = None, downstream: float | None = None, refinement: int = 3,
     target_displacement: float | None = None, dt: float | None = None, max_steps: int = 5000, progress=None,
-    march: str = "host", tension_law: str = "isotropic",
+    march: str = "host", tension_law: str = "isotropic", throw: bool = True,
 ) -> TransitResult:
     """Transit of a spherical cell (``material``, cortical ``tension`` pN/um, radius um)
     through the constriction R(z) = (R_min + a) - sqrt(a^2 - z^2) of a capillary, driven by
@@ -159,14 +159,18 @@ def transit(
     march: "host" (each step compiled, the plasma mesh rebuilt between them; reports
     ``progress(step, max_steps)`` and cuts back a step whose sparse factorisation raises) or
     "compiled" (the whole march one compiled loop, ``transit_batch`` of this one case: faster,
-    the same steps; no progress reports)."""
+    the same steps; no progress reports).
+
+    throw: a march that fails (a step after its cut-backs, a degenerated plasma mesh) raises
+    ``SolverError`` or ``ParameterError``; with ``throw=False`` the result carries ``error`` (the
+    message) and the accepted steps before it, as in ``transit_batch``. Bad input always raises."""
     check_choice("march", march, ("host", "compiled"))
     if march == "compiled":
         return transit_batch([dict(material=material, tension=tension, pressure_drop=pressure_drop, min_radius=min_radius,
                                    curvature_radius=curvature_radius, viscosity=viscosity, delta=delta, start_gap=start_gap)],
                              capillary_radius=capillary_radius, cell_radius=cell_radius, refinement=refinement,
                              target_displacement=target_displacement, dt=dt, max_steps=max_steps, upstream=upstream,
-                             downstream=downstream, tension_law=tension_law)[0]
+                             downstream=downstream, tension_law=tension_law, throw=throw)[0]
     case = _prepare(material, tension=tension, pressure_drop=pressure_drop, capillary_radius=capillary_radius,
                     min_radius=min_radius, curvature_radius=curvature_radius, cell_radius=cell_radius,
                     viscosity=viscosity, delta=delta, start_gap=start_gap, upstream=upstream, downstream=downstream,
@@ -181,8 +185,14 @@ def transit(
     def stop(t, x):
         return float(np.min(x[layout.surface, 1])) > l
 
-    h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
-                              target_displacement=case.step, progress=progress, **case.setup_args)
+    try:
+        h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
+                                  target_displacement=case.step, progress=progress, **case.setup_args)
+    except (SolverError, ParameterError) as err:
+        if throw or getattr(err, "history", None) is None:  # no history: the input was refused before the march
+            raise
+        h = err.history
+        return _result(case, h.times, h.surface, h.volumes, error=str(err))
     return _result(case, h.times, h.surface, h.volumes)
 
 
