@@ -368,6 +368,7 @@ def _cmd_fit(args) -> int:
     out = {"data": os.path.basename(args.data), "model": args.model, **probe_info, "points": len(curve),
            "geometry": "cell" if args.layer_thickness is None else f"layer {args.layer_thickness} um",
            "refinement": args.refinement, **res.to_json()}
+    out["params"].setdefault("compliance", 0.0)  # a rigid probe: the compliance is 0, not unknown
     out["rmse_relative"] = res.rmse / float(np.max(np.abs(curve.force_pN))) if np.isfinite(res.rmse) else None
     if prep is not None:
         out["preprocessing"] = {"baseline_slope_pN_per_um": prep.baseline_slope_pN_per_um, "baseline_offset_pN": prep.baseline_offset_pN,

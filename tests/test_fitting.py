@@ -317,6 +317,7 @@ def test_cli_fit_prints_one_json_object_and_rejects_bad_files(tmp_path, capsys):
     assert out["params"]["G"] == pytest.approx(185.0, rel=0.03)
     assert out["ci95"]["G"][0] < 185.0 < out["ci95"]["G"][1]
     assert out["params"]["mu"] == 31.0 and out["params"]["cell_radius"] == 4.0
+    assert out["params"]["compliance"] == 0.0  # a rigid probe's JSON still names its compliance
     assert out["rmse_pN"] == pytest.approx(sigma, rel=0.3)
     bad = _write(tmp_path, "time_s,force_pN\n0,1\n1,2\n2,3\n")
     assert main(["fit", str(bad), "--json"]) == 2

@@ -2,6 +2,7 @@
 
     python benchmarks/studies/indentation.py convergence   # Table IV case 1: refinement 2-4, depth step 0.02/0.01 um
     python benchmarks/studies/indentation.py tension-laws  # Table IV's three cells with both tension laws (refinement 3)
+    python benchmarks/studies/indentation.py kinematics    # the same with the Green-Lagrange (total-Lagrangian) Maxwell law
 
 Each prints one JSON object per run.
 """
@@ -31,19 +32,23 @@ def convergence(G=185.0, mu=31.0, gamma=31.0):
         }), flush=True)
 
 
-def tension_laws(gamma=31.0):
+def tension_laws(gamma=31.0, finite_strain=True):
     """The downstroke stiffness of Table IV's cells with the isotropic tension and with the
-    thesis's initial-stress tension (``forms.edge_tension_energy``)."""
+    thesis's initial-stress tension (``forms.edge_tension_energy``); ``finite_strain=False``:
+    the Maxwell law in Green-Lagrange strain (total-Lagrangian hereditary integral)."""
     times = np.linspace(0.0, 2.0 * 1.5 / 5.1, 31)
     for law in ("isotropic", "initial_stress"):
         for G, mu in ((185.0, 31.0), (625.0, 104.0), (1350.0, 225.0)):
-            setup = indentation_problem(maxwell(G, mu), tension=gamma, refinement=3, tension_law=law)
+            material = maxwell(G, mu, finite_strain=finite_strain)
+            setup = indentation_problem(material, tension=gamma, refinement=3, tension_law=law)
             start = time.perf_counter()
             res = indent(setup, triangle_program(1.5, 5.1), times, adjoint="forward", max_depth_step=0.02)
-            print(json.dumps({"tension_law": law, "G": G, "mu": mu, "stiffness_pN_per_um": float(stiffness(res.depth_um, res.force_pN)),
+            print(json.dumps({"tension_law": law, "finite_strain": finite_strain, "G": G, "mu": mu,
+                              "stiffness_pN_per_um": float(stiffness(res.depth_um, res.force_pN)),
                               "wall_s": round(time.perf_counter() - start, 1)}), flush=True)
 
 
 if __name__ == "__main__":
     enable_compilation_cache()
-    {"convergence": convergence, "tension-laws": tension_laws}[sys.argv[1] if len(sys.argv) > 1 else "convergence"]()
+    {"convergence": convergence, "tension-laws": tension_laws,
+     "kinematics": lambda: tension_laws(finite_strain=False)}[sys.argv[1] if len(sys.argv) > 1 else "convergence"]()
