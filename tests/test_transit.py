@@ -271,8 +271,10 @@ def test_a_failed_host_transit_with_throw_false_keeps_its_steps():
     """The host march's failure with ``throw=False``: the result carries the error (the plasma
     mesh degenerates in the throat of half the cell's radius at refinement 1) and the steps
     accepted before it, the same steps and times as the compiled march's failed case (to 1e-9);
-    with ``throw=True`` the same case raises, and bad input raises whatever ``throw`` is."""
+    with ``throw=True`` the same case raises ``SolverError`` saying when, and bad input raises
+    ``ParameterError`` whatever ``throw`` is."""
     from jaxcell.flow.transit import transit_batch
+    from jaxcell.solvers.newton import SolverError
 
     common = dict(capillary_radius=1.5, cell_radius=1.0, refinement=1, target_displacement=0.1)
     case = dict(material=maxwell(100.0, 10.0), tension=1.0, pressure_drop=4.0, min_radius=0.5, curvature_radius=2.0,
@@ -285,7 +287,7 @@ def test_a_failed_host_transit_with_throw_false_keeps_its_steps():
     assert len(host.times) > 2 and len(host.times) == len(compiled.times)
     np.testing.assert_allclose(host.times, compiled.times, rtol=1e-9)
     np.testing.assert_allclose(host.front_z, compiled.front_z, rtol=1e-9, atol=1e-12)
-    with pytest.raises(ParameterError, match="degenerated"):
+    with pytest.raises(SolverError, match=r"transit: at t = .* s after \d+ steps: the moving mesh degenerated: element \d+"):
         transit(**case, **common)
     with pytest.raises(ParameterError, match="min_radius"):
         transit(**dict(case, min_radius=-1.0), **common, throw=False)

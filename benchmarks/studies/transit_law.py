@@ -6,6 +6,7 @@
     python benchmarks/studies/transit_law.py --initial-stress  # Eq. 6.10 refitted with the thesis's tension law
     python benchmarks/studies/transit_law.py --initial-stress --film-free  # both
     (with --full these variants also run Figs. 15a-c's G* 3, 10 and 30 cases)
+    python benchmarks/studies/transit_law.py --a50         # the G* 100 cases at a* 50 (the range's end), thesis's tension law
 
 Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
 and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
@@ -28,7 +29,7 @@ import numpy as np
 
 from jaxcell._config import enable_compilation_cache
 from jaxcell.sweeps import Loop, ResultsStore, TransitSweep, fit_transit_law, grid, run_sweep
-from jaxcell.sweeps.law import THESIS_LAW
+from jaxcell.sweeps.law import THESIS_LAW, transit_law
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 STORE = os.path.join(HERE, "results", "transit_law.sqlite")
@@ -93,10 +94,31 @@ def refit_law(task: TransitSweep, name: str, full: bool = False):
     print(json.dumps({k: fit[k] for k in ("coefficient", "a_exponent", "R_exponent", "ci95")}))
 
 
+def range_end_study():
+    """Eq. 6.10's range ends at a* 50, beyond the fit's a* 40: the G* 100 cases at R* 0.625-0.75
+    with the thesis's tension law, into ``results/transit_law_initial_stress_a50.{sqlite,json}``
+    (their own store, so that the fits above keep their cases), against Eq. 6.10."""
+    task = TransitSweep(tension_law="initial_stress")
+    path = os.path.join(HERE, "results", "transit_law_initial_stress_a50.sqlite")
+    run_sweep(task, grid(G_star=[100.0], R_star=R_STARS[:3], a_star=[50.0]), path, executor=Loop(), progress=True)
+    with ResultsStore(path, task.describe()) as store:
+        rows = store.rows()
+    for r in rows:
+        if r["status"] == "done":
+            r["eq_6_10"] = float(transit_law(r["params"]["a_star"], r["params"]["R_star"], **THESIS_LAW))
+            r["ratio_to_eq_6_10"] = r["result"]["T_star"] / r["eq_6_10"]
+    from jaxcell._atomic import write_text_atomic as _write_atomic
+
+    _write_atomic(os.path.join(HERE, "results", "transit_law_initial_stress_a50.json"), json.dumps({"cases": rows}, indent=1) + "\n")
+    print(json.dumps([{**r["params"], "ratio_to_eq_6_10": r.get("ratio_to_eq_6_10"), "error": r.get("error")} for r in rows]))
+
+
 def main(argv):
     enable_compilation_cache()
     if "--film" in argv:
         return film_study()
+    if "--a50" in argv:
+        return range_end_study()
     full = "--full" in argv
     if "--film-free" in argv and "--initial-stress" in argv:
         return refit_law(TransitSweep(plasma_viscosity=1e-4, tension_law="initial_stress"), "initial_stress_plasma_1e-4", full)

@@ -1,6 +1,6 @@
 """Where the passive cell's elastic speed-up sits in the thesis's sec. 7 transit (issue 7).
 
-    python benchmarks/studies/transit_phases.py            # 6 transits, about 5 minutes
+    python benchmarks/studies/transit_phases.py            # 6 transits, about 4 minutes
 
 The passive Table IV cell (Maxwell 185 Pa, 31 Pa s), the Newtonian cell of the same viscosity
 (its viscous limit) and the Maxwell cell with the thesis's nu = 0.499 (kappa = 500 G, elastic
@@ -8,7 +8,7 @@ bulk only), each at a* 40 and 2: dp 28 Pa, R_min 2.5 um, cell radius 4 um, gamma
 capillary radius 6 um, the thesis's tension law, refinement 2, the compiled march. Each transit
 is cut into phases by the times at which the leading edge crosses the inlet, the cell first
 comes within ``CONTACT_GAP`` of the contact surface, the leading and then the trailing edge
-cross the throat (z = 0), the cell last leaves the contact surface, and the trailing edge
+cross the throat (z = 0), the cell is last in contact with the contact surface, and the trailing edge
 crosses the outlet. One JSON line per transit in ``results/transit_phases.jsonl``.
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 from jaxcell._atomic import write_text_atomic
 from jaxcell._config import enable_compilation_cache
 from jaxcell.contact.obstacles import Constriction
-from jaxcell.flow.transit import transit
+from jaxcell.flow.transit import _crossing, transit
 from jaxcell.materials import maxwell, newtonian
 
 OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "transit_phases.jsonl")
@@ -32,19 +32,16 @@ CELLS = {"maxwell_185_31": lambda: maxwell(185.0, 31.0), "newtonian_31": lambda:
          "maxwell_185_31_nu_0.499": lambda: maxwell(185.0, 31.0, nu=0.499)}
 
 
-def _first(times, mask):
-    k = np.flatnonzero(mask)
-    return float(times[k[0]]) if k.size else None
-
-
 def phases(result, surface) -> dict:
-    """The phase boundaries (s) of one ``TransitResult`` through the contact ``surface``."""
+    """The phase boundaries (s) of one ``TransitResult`` through the contact ``surface``: the
+    crossings interpolated between steps, as the transit's own; the contact's first and last
+    step (its gap is not monotonic), so those two are known to a step."""
     t = result.times
     gap = np.asarray(surface.signed_distance(jnp.asarray(result.outline))).min(axis=1)
-    touching = gap < CONTACT_GAP
-    last = _first(t[::-1], touching[::-1])
-    return dict(entry_s=result.entry_time_s, first_contact_s=_first(t, touching), front_at_throat_s=_first(t, result.front_z >= 0.0),
-                rear_at_throat_s=_first(t, result.rear_z >= 0.0), last_contact_s=last, exit_s=result.exit_time_s,
+    touching = np.flatnonzero(gap < CONTACT_GAP)
+    return dict(entry_s=result.entry_time_s, first_contact_s=float(t[touching[0]]) if touching.size else None,
+                front_at_throat_s=_crossing(t, result.front_z, 0.0), rear_at_throat_s=_crossing(t, result.rear_z, 0.0),
+                last_contact_s=float(t[touching[-1]]) if touching.size else None, exit_s=result.exit_time_s,
                 transit_time_s=result.transit_time_s)
 
 

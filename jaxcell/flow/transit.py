@@ -162,8 +162,9 @@ def transit(
     the same steps; no progress reports).
 
     throw: a march that fails (a step after its cut-backs, a degenerated plasma mesh) raises
-    ``SolverError`` or ``ParameterError``; with ``throw=False`` the result carries ``error`` (the
-    message) and the accepted steps before it, as in ``transit_batch``. Bad input always raises."""
+    ``SolverError`` saying where (its ``history`` holds the accepted steps); with ``throw=False``
+    the result carries ``error`` (the message) and those steps, as in ``transit_batch``. Bad
+    input raises ``ParameterError`` whatever ``throw`` is."""
     check_choice("march", march, ("host", "compiled"))
     if march == "compiled":
         return transit_batch([dict(material=material, tension=tension, pressure_drop=pressure_drop, min_radius=min_radius,
@@ -179,7 +180,10 @@ def transit(
 
     def motion(x):
         out = layout.nodes(x)
-        check_plasma_quality(mesh, out)
+        try:
+            check_plasma_quality(mesh, out)
+        except ParameterError as exc:  # during the march this is solver trouble, not bad input
+            raise SolverError(str(exc)) from None
         return out
 
     def stop(t, x):
@@ -188,11 +192,20 @@ def transit(
     try:
         h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
                                   target_displacement=case.step, progress=progress, **case.setup_args)
-    except (SolverError, ParameterError) as err:
-        if throw or getattr(err, "history", None) is None:  # no history: the input was refused before the march
+    except SolverError as err:
+        h = getattr(err, "history", None)
+        if h is None:  # raised before the march began
             raise
-        h = err.history
-        return _result(case, h.times, h.surface, h.volumes, error=str(err))
+        said_where = str(err).startswith("coupled step")  # a failed step names its step and time
+        if throw and said_where:
+            raise
+        where = f"at t = {float(h.times[-1]) if h.times.size else 0.0:.4g} s after {h.times.size} steps"
+        message = str(err) if said_where else f"transit: {where}: {err}"
+        if throw:
+            failure = SolverError(message)
+            failure.history = h
+            raise failure from None
+        return _result(case, h.times, h.surface, h.volumes, error=message)
     return _result(case, h.times, h.surface, h.volumes)
 
 
