@@ -120,7 +120,10 @@ def tube_entry(
         t_last = float(h.times[-1]) if h.times.size else 0.0
         error = f"tube_entry: at t = {t_last:.4g} s (step {h.times.size}): {exc}"
     times = np.concatenate([[0.0], h.times])
-    outline = np.concatenate([start[None, np.unique(layout.surface)], h.surface])  # the march's order: sorted ids
+    recorded = np.unique(layout.surface)  # the march records the surface nodes in increasing id order
+    if h.surface.shape[1] != recorded.size:
+        raise RuntimeError(f"tube_entry: the march recorded {h.surface.shape[1]} surface nodes, the layout has {recorded.size}")
+    outline = np.concatenate([start[None, recorded], h.surface])
     volumes = np.concatenate([[region_integral(start, cell_elements)], h.volumes])
     front, rear = outline[:, :, 1].max(axis=1), outline[:, :, 1].min(axis=1)
     if error is None and times[-1] < t_end and front[-1] <= passed:
