@@ -6,7 +6,7 @@
     python benchmarks/studies/transit_law.py --initial-stress  # Eq. 6.10 refitted with the thesis's tension law
     python benchmarks/studies/transit_law.py --initial-stress --film-free  # both
     (with --full these variants also run Figs. 15a-c's G* 3, 10 and 30 cases)
-    python benchmarks/studies/transit_law.py --a50         # the G* 100 cases at a* 50 (the range's end), thesis's tension law
+    python benchmarks/studies/transit_law.py --a50 [--film-free]  # the G* 100 cases at a* 50 (the range's end), thesis's tension law
 
 Cases (thesis Eq. 6.7 ranges): G* 100 at R* 0.625, 0.6875, 0.75, 0.85 and a* 2, 10, 40 (Fig. 16
 and the Eq. 6.10 fit), then G* 3, 10, 30 at the first three R* (Figs. 15a-c). The cell: radius 4 um,
@@ -94,12 +94,14 @@ def refit_law(task: TransitSweep, name: str, full: bool = False):
     print(json.dumps({k: fit[k] for k in ("coefficient", "a_exponent", "R_exponent", "ci95")}))
 
 
-def range_end_study():
+def range_end_study(film_free: bool = False):
     """Eq. 6.10's range ends at a* 50, beyond the fit's a* 40: the G* 100 cases at R* 0.625-0.75
     with the thesis's tension law, into ``results/transit_law_initial_stress_a50.{sqlite,json}``
-    (their own store, so that the fits above keep their cases), against Eq. 6.10."""
-    task = TransitSweep(tension_law="initial_stress")
-    path = os.path.join(HERE, "results", "transit_law_initial_stress_a50.sqlite")
+    (their own store, so that the fits above keep their cases), against Eq. 6.10; ``film_free``:
+    the plasma ten times less viscous (``..._plasma_1e-4_a50``)."""
+    task = TransitSweep(tension_law="initial_stress", **({"plasma_viscosity": 1e-4} if film_free else {}))
+    name = "initial_stress_plasma_1e-4_a50" if film_free else "initial_stress_a50"
+    path = os.path.join(HERE, "results", f"transit_law_{name}.sqlite")
     run_sweep(task, grid(G_star=[100.0], R_star=R_STARS[:3], a_star=[50.0]), path, executor=Loop(), progress=True)
     with ResultsStore(path, task.describe()) as store:
         rows = store.rows()
@@ -109,7 +111,7 @@ def range_end_study():
             r["ratio_to_eq_6_10"] = r["result"]["T_star"] / r["eq_6_10"]
     from jaxcell._atomic import write_text_atomic as _write_atomic
 
-    _write_atomic(os.path.join(HERE, "results", "transit_law_initial_stress_a50.json"), json.dumps({"cases": rows}, indent=1) + "\n")
+    _write_atomic(os.path.join(HERE, "results", f"transit_law_{name}.json"), json.dumps({"cases": rows}, indent=1) + "\n")
     print(json.dumps([{**r["params"], "ratio_to_eq_6_10": r.get("ratio_to_eq_6_10"), "error": r.get("error")} for r in rows]))
 
 
@@ -118,7 +120,7 @@ def main(argv):
     if "--film" in argv:
         return film_study()
     if "--a50" in argv:
-        return range_end_study()
+        return range_end_study(film_free="--film-free" in argv)
     full = "--full" in argv
     if "--film-free" in argv and "--initial-stress" in argv:
         return refit_law(TransitSweep(plasma_viscosity=1e-4, tension_law="initial_stress"), "initial_stress_plasma_1e-4", full)
