@@ -287,7 +287,7 @@ def test_a_failed_host_transit_with_throw_false_keeps_its_steps():
     assert len(host.times) > 2 and len(host.times) == len(compiled.times)
     np.testing.assert_allclose(host.times, compiled.times, rtol=1e-9)
     np.testing.assert_allclose(host.front_z, compiled.front_z, rtol=1e-9, atol=1e-12)
-    with pytest.raises(SolverError, match=r"transit: at t = .* s after \d+ steps: the moving mesh degenerated: element \d+"):
+    with pytest.raises(SolverError, match=r"coupled step \d+ at t = .* s \(dt .* s\): the moving mesh degenerated: element \d+"):
         transit(**case, **common)
     with pytest.raises(ParameterError, match="min_radius"):
         transit(**dict(case, min_radius=-1.0), **common, throw=False)

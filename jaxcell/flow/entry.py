@@ -21,7 +21,7 @@ from ..solvers.newton import SolverError
 from .drop import region_integral
 from .fsi import simulate_cell_in_flow
 from .stokes import PLASMA_VISCOSITY
-from .transit import _case
+from .transit import _case, recorded_surface_ids
 
 
 def _tube(tube_radius, entrance_radius, capillary_radius, delta, cell_radius) -> NarrowingTube:
@@ -120,9 +120,7 @@ def tube_entry(
         t_last = float(h.times[-1]) if h.times.size else 0.0
         error = f"tube_entry: at t = {t_last:.4g} s (step {h.times.size}): {exc}"
     times = np.concatenate([[0.0], h.times])
-    recorded = np.unique(layout.surface)  # the march records the surface nodes in increasing id order
-    if h.surface.shape[1] != recorded.size:
-        raise RuntimeError(f"tube_entry: the march recorded {h.surface.shape[1]} surface nodes, the layout has {recorded.size}")
+    recorded = recorded_surface_ids(layout.surface, h.surface, "tube_entry")
     outline = np.concatenate([start[None, recorded], h.surface])
     volumes = np.concatenate([[region_integral(start, cell_elements)], h.volumes])
     front, rear = outline[:, :, 1].max(axis=1), outline[:, :, 1].min(axis=1)

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._validate import check_choice, check_integer
+from .._validate import ParameterError, check_choice, check_integer
 from ..fem import forms
 from ..fem.assembly import SparsityPattern, edge_dofs, element_dofs
 from ..mesh.quality import element_jacobian_ratios
@@ -212,8 +212,10 @@ def simulate_cell_in_flow(
     ``target_displacement`` (um) the step adapts so that the cell's largest nodal displacement
     per step is about that (at most doubling, up to ``max_dt``), and a step that moves it more
     than ``MAX_STEP_OVERSHOOT`` times that is retried shorter. A step whose Newton solve fails
-    is halved; after ``max_cutbacks`` retries the error says where and why. An error raised
-    during the march carries the accepted steps as ``err.history`` (a ``CellFlowHistory``).
+    is halved; after ``max_cutbacks`` retries the error says where and why. A ``mesh_motion``
+    that raises ``ParameterError`` (a degenerated moving mesh) ends the march with a
+    ``SolverError`` that says where. An error raised during the march carries the accepted
+    steps as ``err.history`` (a ``CellFlowHistory``).
     obstacle: a rigid surface the cell's surface nodes may not cross (frictionless penalty
     contact, stiffness ``penalty_factor`` (G + 2 gamma / L) / h_min as in ``StaticProblem``).
     tension_law: how the tension acts (``forms.edge_tension_energy``)."""
@@ -263,7 +265,10 @@ def simulate_cell_in_flow(
             speeds.append(region_integral(nodes, cell_elements, v[:, 1]) / region_integral(nodes, cell_elements))
             moved = nodes.copy()
             moved[cell_nodes] += step_size * v[cell_nodes]
-            nodes = mesh_motion(moved)
+            try:
+                nodes = mesh_motion(moved)
+            except ParameterError as exc:  # a degenerated moving mesh: solver trouble, not bad input
+                raise SolverError(f"coupled step {step} at t = {t:.4g} s (dt {step_size:.3g} s): {exc}") from None
             t += step_size
             times.append(t)
             shapes.append(nodes[surface_nodes].copy())

@@ -112,14 +112,20 @@ def _case(surface, material, *, tension, pressure_drop, capillary_radius, cell_r
     return _Case(surface, mesh, layout, inside, step, setup_args)
 
 
+def recorded_surface_ids(surface_nodes, shapes, who: str) -> np.ndarray:
+    """The ids of the surface nodes in the order the march records them (increasing), checked
+    against the recorded ``shapes`` (n, s, 2)."""
+    recorded = np.unique(surface_nodes)
+    if shapes.shape[1] != recorded.size:
+        raise RuntimeError(f"{who}: the march recorded {shapes.shape[1]} surface nodes, the layout has {recorded.size}")
+    return recorded
+
+
 def _result(case: _Case, times, shapes, volumes, error=None) -> TransitResult:
     """The transit's record from the march's accepted steps (times (n,), the sorted surface nodes
     (n, s, 2), volumes (n,))."""
     surface_nodes, l, mesh = case.layout.surface, float(case.surface.half_length), case.mesh
-    # the march records the surface nodes in increasing id order; the outline follows the chain
-    recorded = np.unique(surface_nodes)
-    if shapes.shape[1] != recorded.size:
-        raise RuntimeError(f"transit: the march recorded {shapes.shape[1]} surface nodes, the layout has {recorded.size}")
+    recorded = recorded_surface_ids(surface_nodes, shapes, "transit")  # the outline follows the chain
     chain = np.searchsorted(recorded, surface_nodes)
     first = np.asarray(mesh.nodes)[surface_nodes]
     front = np.concatenate([[first[:, 1].max()], shapes[:, :, 1].max(axis=1)])
@@ -162,7 +168,7 @@ def transit(
     the same steps; no progress reports).
 
     throw: a march that fails (a step after its cut-backs, a degenerated plasma mesh) raises
-    ``SolverError`` saying where (its ``history`` holds the accepted steps); with ``throw=False``
+    ``SolverError`` naming the step and time (its ``history`` holds the accepted steps); with ``throw=False``
     the result carries ``error`` (the message) and those steps, as in ``transit_batch``. Bad
     input raises ``ParameterError`` whatever ``throw`` is."""
     check_choice("march", march, ("host", "compiled"))
@@ -180,10 +186,7 @@ def transit(
 
     def motion(x):
         out = layout.nodes(x)
-        try:
-            check_plasma_quality(mesh, out)
-        except ParameterError as exc:  # during the march this is solver trouble, not bad input
-            raise SolverError(str(exc)) from None
+        check_plasma_quality(mesh, out)
         return out
 
     def stop(t, x):
@@ -192,20 +195,11 @@ def transit(
     try:
         h = simulate_cell_in_flow(mesh, case.inside, material, n_steps=max_steps, mesh_motion=motion, stop=stop,
                                   target_displacement=case.step, progress=progress, **case.setup_args)
-    except SolverError as err:
-        h = getattr(err, "history", None)
-        if h is None:  # raised before the march began
+    except SolverError as err:  # a failed step or a degenerated plasma mesh, each saying where
+        if throw or getattr(err, "history", None) is None:  # no history: raised before the march began
             raise
-        said_where = str(err).startswith("coupled step")  # a failed step names its step and time
-        if throw and said_where:
-            raise
-        where = f"at t = {float(h.times[-1]) if h.times.size else 0.0:.4g} s after {h.times.size} steps"
-        message = str(err) if said_where else f"transit: {where}: {err}"
-        if throw:
-            failure = SolverError(message)
-            failure.history = h
-            raise failure from None
-        return _result(case, h.times, h.surface, h.volumes, error=message)
+        h = err.history
+        return _result(case, h.times, h.surface, h.volumes, error=str(err))
     return _result(case, h.times, h.surface, h.volumes)
 
 
