@@ -2,7 +2,8 @@
 4 um, gamma 31 pN/um, the three Table IV cells at a* 40 and 2, with both tension laws, and a mesh
 and step convergence study.
 
-    python benchmarks/studies/thesis_transits.py            # the 12 transits and 8 convergence runs (about 40 minutes)
+    python benchmarks/studies/thesis_transits.py            # the 12 transits and 8 convergence runs (about 40 minutes),
+                                                            # then the passive cell at 30.8 Pa s (8 runs, about 12 minutes)
 
 Capillary radius 6 um, refinement 2, delta 0.1 um, plasma 1e-3 Pa s, the compiled march (the
 host march's steps and numbers). Convergence: refinement 3, and the step halved (the cell moves
@@ -26,22 +27,31 @@ from jaxcell.flow.transit import transit  # noqa: E402
 from jaxcell.materials import maxwell  # noqa: E402
 
 OUT = os.path.join(HERE, "results", "thesis_transits.json")
-CELLS = {"passive": (185.0, 31.0), "1e-9 M": (625.0, 104.0), "1e-6 M": (1350.0, 225.0)}
+#: Table IV's (G Pa, mu Pa s); "passive 30.8" is the passive cell with the viscosity that sec. 7 and
+#: the abstract give it (30.8 Pa s; Table IV rounds it to 31)
+CELLS = {"passive": (185.0, 31.0), "1e-9 M": (625.0, 104.0), "1e-6 M": (1350.0, 225.0), "passive 30.8": (185.0, 30.8)}
 #: thesis sec. 7 (s): cell -> {a*: time}
-THESIS = {"passive": {40: 1.1, 2: 6.39}, "1e-9 M": {40: 5.00, 2: 25.0}, "1e-6 M": {40: 10.8, 2: 54.1}}
+THESIS = {"passive": {40: 1.1, 2: 6.39}, "1e-9 M": {40: 5.00, 2: 25.0}, "1e-6 M": {40: 10.8, 2: 54.1},
+          "passive 30.8": {40: 1.1, 2: 6.39}}
 CELL_RADIUS, DP, R_MIN, GAMMA = 4.0, 28.0, 2.5, 31.0
 LAWS = ("isotropic", "initial_stress")
 
 
 def runs():
     for law in LAWS:
-        for cell in CELLS:
+        for cell in ("passive", "1e-9 M", "1e-6 M"):
             for a_star in (40, 2):
                 yield dict(cell=cell, a_star=a_star, tension_law=law, refinement=2, step=CELL_RADIUS / 40.0)
     for law in LAWS:
         for cell, a_star in (("passive", 40), ("1e-9 M", 2)):
             yield dict(cell=cell, a_star=a_star, tension_law=law, refinement=3, step=CELL_RADIUS / 40.0)
             yield dict(cell=cell, a_star=a_star, tension_law=law, refinement=2, step=CELL_RADIUS / 80.0)
+    # the sec. 7 viscosity, with the thesis's tension law: both a*, then refinement 3 and the step
+    # halved, apart and together
+    for a_star in (40, 2):
+        for refinement, step in ((2, CELL_RADIUS / 40.0), (3, CELL_RADIUS / 40.0), (2, CELL_RADIUS / 80.0),
+                                 (3, CELL_RADIUS / 80.0)):
+            yield dict(cell="passive 30.8", a_star=a_star, tension_law="initial_stress", refinement=refinement, step=step)
 
 
 def run(spec) -> dict:
