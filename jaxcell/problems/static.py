@@ -11,7 +11,7 @@ constant second Piola-Kirchhoff stress in its place, ``fem.forms.edge_tension_en
 
 with g_i the signed distance to obstacle i translated by ``travel_i * load`` along z. The
 contact term is a one-sided quadratic penalty at the surface nodes or Gauss points (see
-docs/contact in the README); the last is adhesion: a work of adhesion W_i (pN/um) per unit
+"Contact" in docs/formulation.md); the last is adhesion: a work of adhesion W_i (pN/um) per unit
 current area a in contact, released over a cohesive zone of gaps 0 to ``adhesion_range``
 (``forms.adhesion_profile`` phi).
 """
