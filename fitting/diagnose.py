@@ -43,6 +43,7 @@ CANDIDATES = {
     "stiff_nucleus": ("nucleus", ("nucleus_ratio",)),
     "area_dilation_tension": ("area_dilation", ("area_modulus",)),
     "adhesion": ("adhesion", ("adhesion_work",)),
+    "bonded_adhesion": ("bonded_adhesion", ("adhesion_work",)),
     "contact_offset": (None, ("contact_offset",)),
     "force_baseline": (None, ("force_offset", "force_tilt")),
     "baseline_drift": (None, ("force_drift",)),
@@ -50,13 +51,13 @@ CANDIDATES = {
     "probe_compliance": (None, ("compliance",)),
 }
 
-#: The candidates tried when none are named: all but ``adhesion``, which is tried only on
-#: request. Its cohesive zone (0.2 um) is not resolved at the diagnosis's meshes: in the
+#: The candidates tried when none are named: all but ``adhesion`` and ``bonded_adhesion``,
+#: which are tried only on request. Its cohesive zone (0.2 um) is not resolved at the diagnosis's meshes: in the
 #: study's flat-punch cycle the force left at the end of the retract is -46 pN at refinement
 #: 2 and -20 pN at refinement 3 for the same work of adhesion, and nearly independent of it
 #: (2 to 12 pN/um), so a fit of W measures the mesh. Tensile forces in the data are reported
 #: instead (``Diagnosis.tensile_force_pN``).
-DEFAULT_CANDIDATES = tuple(n for n in CANDIDATES if n != "adhesion")
+DEFAULT_CANDIDATES = tuple(n for n in CANDIDATES if n not in ("adhesion", "bonded_adhesion"))
 
 #: Values at which an extension is absent (the superset model then equals the base model):
 #: a second mode of negligible modulus (1e-9 G) is used for "absent".
@@ -581,10 +582,11 @@ def diagnose(
         statement += (f"; the data cannot tell {name} from " + " or ".join(f"{n} (BIC {d:+.2g})" for n, d in rivals)
                       + f", which fit{'s' if len(rivals) == 1 else ''} within {tie_bic:g} in BIC")
     tensile = _tensile_force(curves, final.noise * np.asarray(scales).min())
-    if tensile < 0.0 and not (candidates and "adhesion" in candidates):
+    if tensile < 0.0 and not (candidates and {"adhesion", "bonded_adhesion"} & set(candidates)):
         peak = max(float(np.max(c.force_pN)) for c in curves)
         statement += (f"; the data pull on the probe (down to {tensile:.4g} pN, {-tensile / peak:.1%} of the peak force), which a "
-                      "frictionless contact cannot do: adhesion is likely (the 'adhesion' candidate is tried only on request)")
+                      "frictionless contact cannot do: adhesion is likely (the 'adhesion' and 'bonded_adhesion' candidates "
+                      "are tried only on request)")
     return Diagnosis(before, current, tuple(added), tuple(rounds), statement, correction, tensile, tuple(ties))
 
 

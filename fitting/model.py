@@ -59,7 +59,10 @@ INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "fo
 #: - ``adhesion``: the probe sticks to the cell with a work of adhesion ``adhesion_work``
 #:   (pN/um) per unit area in contact, released over gaps up to ``adhesion_range`` (um) of
 #:   the model (a cohesive zone): it pulls the probe in on the approach and holds it back on
-#:   the retract.
+#:   the retract;
+#: - ``bonded_adhesion``: the same work of adhesion acting only where the cell has touched the
+#:   probe (bonds form in contact and hold until peeled; ``StaticProblem.build``'s
+#:   ``adhesion_bonds``): no pull on the approach, a tensile force on the retract.
 EXTENSIONS = {
     "long_term_modulus": {"G_inf": ("G", 0.1)},
     "second_mode": {"G_2": ("G", 0.2), "mu_2": ("mu", 2.0)},
@@ -67,6 +70,7 @@ EXTENSIONS = {
     "nucleus": {"nucleus_ratio": (None, 2.0)},
     "area_dilation": {"area_modulus": (None, 30.0)},
     "adhesion": {"adhesion_work": (None, 1.0)},
+    "bonded_adhesion": {"adhesion_work": (None, 1.0)},
 }
 
 NUCLEUS_RADIUS_FRACTION = 0.6
@@ -83,6 +87,8 @@ def _check_extensions(model: str, extensions) -> None:
     unknown = sorted(set(extensions) - set(EXTENSIONS))
     if unknown or (extensions and model != "maxwell"):
         raise ParameterError(f"extensions = {list(extensions)}: expected some of {sorted(EXTENSIONS)}, on the maxwell model")
+    if {"adhesion", "bonded_adhesion"} <= set(extensions):
+        raise ParameterError(f"extensions = {list(extensions)}: adhesion and bonded_adhesion are two forms of one effect; take one")
 
 
 def material(model: str, values: dict, *, scheme: str = "exponential", finite_strain: bool = True, extensions=()):
@@ -192,7 +198,8 @@ class IndentationModel:
         ext = tuple(self.extensions)
         mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain, extensions=ext)
         layer = self.layer_thickness is not None
-        sticky = {"adhesion": 0.0, "adhesion_range": self.adhesion_range} if "adhesion" in ext else {}
+        adhesive = bool({"adhesion", "bonded_adhesion"} & set(ext))
+        sticky = {"adhesion": 0.0, "adhesion_range": self.adhesion_range, "adhesion_bonds": "bonded_adhesion" in ext} if adhesive else {}
         if layer:
             base = layer_indentation_problem(
                 mat, thickness=self.layer_thickness, probe=probe, fine_extent=self._layer_extent(curve), fine_size=self._layer_fine_size(curve),
@@ -222,7 +229,7 @@ class IndentationModel:
             v = {**values, **v}
             setup = base if layer else with_cell_radius(base, v["cell_radius"])
             problem = eqx.tree_at(lambda p: (p.material, p.tension), setup.problem, (material(model, v, scheme=scheme, finite_strain=fs, extensions=ext), v["gamma"]))
-            if "adhesion" in ext:
+            if adhesive:
                 work = jnp.zeros(len(problem.obstacles)).at[probe_index].set(v["adhesion_work"])
                 problem = eqx.tree_at(lambda p: p.adhesion, problem, work)
             if "area_dilation" in ext:

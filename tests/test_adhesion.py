@@ -82,7 +82,8 @@ def test_an_adhesive_probe_holds_the_cell_back_on_the_retract():
     """The ``adhesion`` extension of the indentation model: with W = 0 it is the base model
     (to 1e-10 of the peak); with W > 0 the probe is pulled in at first contact and held back
     on the retract, where the force turns tensile once the probe is back at the contact
-    depth, while the base model's force there is zero (the cell has let go)."""
+    depth, while the base model's force there is zero (the cell has let go). The
+    ``bonded_adhesion`` extension is not pulled in at first contact and is held back too."""
     from fitting import ForceCurve
     from fitting.model import IndentationModel
 
@@ -99,3 +100,89 @@ def test_an_adhesive_probe_holds_the_cell_back_on_the_retract():
     assert np.all(np.isfinite(f))
     assert f[0] < 0.0 and abs(f_base[0]) < 1e-9 * np.max(f_base)
     assert f[-1] < -0.01 * np.max(f_base) and abs(f_base[-1]) < 1e-3 * np.max(f_base)
+    # bonded_adhesion: no pull at first contact, held back on the retract
+    bonded = IndentationModel(refinement=2, max_depth_step=0.05, extensions=("bonded_adhesion",))
+    vb = {**bonded.defaults(), "adhesion_work": 5.0}
+    fb = np.asarray(bonded.simulator(curve, vb)(vb))
+    assert abs(fb[0]) < 1e-9 * np.max(f_base) and fb[-1] < -0.01 * np.max(f_base)
+    with pytest.raises(ParameterError, match="two forms of one effect"):
+        IndentationModel(extensions=("adhesion", "bonded_adhesion"))
+
+
+def test_bonds_mask_the_adhesion_and_all_bonds_give_the_hat_box_pull():
+    """``adhesion_bonds``: the surface is pulled only where it has bonded. With no bonds the
+    sphere inside the cohesive zone feels no pull; with every contact point bonded the pull
+    is the reversible one, 2 pi R W phi(g0) to 5e-6 (refinement 4, as above); with half of
+    the edges bonded it is between the two."""
+    gap = 0.05
+    exact = 2.0 * np.pi * R * W * float(forms.adhesion_profile(jnp.asarray(gap), REACH))
+    problem = _sphere_under_plane(4, gap, adhesion_bonds=True)
+    bonds = problem.initial_history()["bonds"]
+    assert bonds.shape == (problem.surface_edges.shape[0], 128, 1) and float(jnp.max(bonds)) == 0.0
+    pull = lambda b: -float(problem.contact_forces(problem.zeros(), 0.0, b)[0])  # noqa: E731
+    assert pull(bonds) == 0.0
+    assert abs(pull(jnp.ones_like(bonds)) / exact - 1.0) < 5e-6
+    half = bonds.at[::2].set(1.0)
+    assert 0.0 < pull(half) < exact
+    with pytest.raises(ParameterError, match="need the history's bonds"):
+        problem.contact_forces(problem.zeros(), 0.0)
+    with pytest.raises(ParameterError, match=r"adhesion_bonds needs .*contact_points = 0"):
+        _sphere_under_plane(1, gap, contact_points=0, adhesion_bonds=True)
+
+
+def test_bonds_form_where_the_surface_touches_and_stay():
+    """The history update: a contact point bonds when its gap is <= 0 and keeps its bond once
+    the surface has moved away."""
+    from jaxcell.problems.static import Step
+
+    problem = _sphere_under_plane(2, 0.0, contact_points=8, adhesion_bonds=True)
+    h0 = problem.initial_history()
+    # push the top pole 0.01 um into the plane: the points near the pole touch
+    u = problem.zeros().at[2 * int(jnp.argmax(problem.reference_nodes[:, 1])) + 1].set(0.01)
+    pts, _ = jax.vmap(problem._contact_points)(problem.reference_nodes[problem.surface_edges] + problem.split(u)[0][problem.surface_edges],
+                                               problem.reference_nodes[problem.surface_edges])
+    touching = np.asarray(jax.vmap(jax.vmap(problem.obstacles[0].signed_distance))(pts) <= 0.0)
+    h1 = problem.updated_history(u, Step(0.0, 0.0, h0))
+    assert touching.any() and not touching.all()
+    assert np.array_equal(np.asarray(h1["bonds"][..., 0]) == 1.0, touching)
+    h2 = problem.updated_history(-u, Step(0.0, 0.0, h1))  # the pole 0.01 um away from the plane
+    assert float(jnp.min(problem.gaps(-u, 0.0))) > 0.0
+    assert np.array_equal(np.asarray(h2["bonds"]), np.asarray(h1["bonds"]))
+
+
+def test_bonded_adhesive_tangent_is_the_derivative_of_its_residual():
+    """As the reversible tangent test, with a random half of the contact points bonded."""
+    from jaxcell.problems.static import Step
+
+    problem = _sphere_under_plane(2, 0.05, contact_points=8, adhesion_bonds=True)
+    h = problem.initial_history()
+    rng = np.random.default_rng(2)
+    h = {**h, "bonds": jnp.asarray((rng.random(h["bonds"].shape) < 0.5).astype(float))}
+    args = Step(jnp.asarray(0.0), jnp.asarray(0.0), h)
+    x = 0.02 * jnp.asarray(rng.standard_normal(problem.n_dofs))
+    x = x.at[problem.dirichlet_dofs].set(0.0)
+    K = problem.pattern.to_scipy(problem.full_jacobian(x, args)).toarray()
+    dense = np.asarray(jax.jacfwd(lambda y: problem.full_residual(y, args))(x))
+    assert np.max(np.abs(K - dense)) / np.max(np.abs(dense)) < 1e-10
+
+
+def test_a_bonded_probe_is_not_pulled_in_but_is_held_back_on_the_retract():
+    """``indentation_problem(..., adhesion_bonds=True)`` on a 1 um flat-punch cycle: at first
+    contact the reversible adhesion pulls the probe in and the bonded one does not (nothing
+    has touched yet); on the retract both hold it back, so the force at the end is tensile.
+    The bonded run reports the probe's force as the substrate's, which equals the probe's own
+    in the reversible run to 1e-9 of the peak (no inertia)."""
+    from jaxcell.problems.indentation import indent, indentation_problem, triangle_program
+
+    t = np.linspace(0.0, 2.0 / 5.1, 11)
+    runs = {}
+    for bonds in (False, True):
+        setup = indentation_problem(maxwell(185.0, 31.0, scheme="exponential"), tension=31.0, refinement=2, contact_points=8,
+                                    contact_smoothing=0.005, adhesion=5.0, adhesion_bonds=bonds)
+        runs[bonds] = indent(setup, triangle_program(1.0, 5.1), t, max_depth_step=0.05)
+    free, bonded = (np.asarray(runs[b].force_pN) for b in (False, True))
+    peak = np.max(free)
+    assert int(runs[True].result) == 0 and int(runs[False].result) == 0
+    assert np.max(np.abs(free - np.asarray(runs[False].substrate_force_pN))) < 1e-9 * peak
+    assert free[0] < -0.005 * peak and abs(bonded[0]) < 1e-9 * peak
+    assert bonded[-1] < -0.05 * peak and free[-1] < -0.05 * peak

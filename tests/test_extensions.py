@@ -586,4 +586,4 @@ def test_tensile_forces_beyond_the_noise_are_reported():
     pulled = ForceCurve(t, 1.0 - np.abs(2.0 * t - 1.0), np.r_[np.linspace(0.0, 500.0, 6), [300.0, 100.0, 0.0, -50.0, -20.0]])
     assert _tensile_force([pulled], 5.0) == -50.0
     assert _tensile_force([pulled], 20.0) == 0.0
-    assert "adhesion" not in DEFAULT_CANDIDATES and len(DEFAULT_CANDIDATES) == 10
+    assert {"adhesion", "bonded_adhesion"}.isdisjoint(DEFAULT_CANDIDATES) and len(DEFAULT_CANDIDATES) == 10

@@ -90,6 +90,7 @@ def indentation_problem(
     adhesion_range: float = 0.2,
     tension_law: str = "isotropic",
     edge_size: float | None = None,
+    adhesion_bonds: bool = False,
 ) -> Indentation:
     """A cell of ``cell_radius`` (um) on a substrate at z = -R, the probe touching its top pole
     at z = +R and moving down by the load (um). The bottom pole is held in z: it is the first
@@ -100,6 +101,8 @@ def indentation_problem(
 
     ``adhesion``: work of adhesion (pN/um) between the probe and the cell, released over gaps
     up to ``adhesion_range`` (um; ``StaticProblem.build``); None: no adhesion term.
+    ``adhesion_bonds``: the adhesion acts only where the cell has touched the probe (bonds
+    formed in contact, ``StaticProblem.build``); the probe's force is then the substrate's.
     ``tension_law``: how the cortical tension acts (``forms.edge_tension_energy``).
     ``edge_size`` (um): surface elements of this size where a flat punch's rounded edge meets
     the cell (``edge_band``; ``half_disc``'s ``surface_focus``, which then sets the grading
@@ -130,6 +133,7 @@ def indentation_problem(
         contact_smoothing=contact_smoothing,
         adhesion=None if adhesion is None else (0.0, adhesion),
         adhesion_range=adhesion_range,
+        adhesion_bonds=adhesion_bonds,
         tension_law=tension_law,
     )
     held_row = int(np.searchsorted(np.asarray(problem.dirichlet_dofs), 2 * bottom + 1))
@@ -150,13 +154,14 @@ def layer_indentation_problem(
     tension: float = 0.0,
     adhesion: float | None = None,
     adhesion_range: float = 0.2,
+    adhesion_bonds: bool = False,
 ) -> Indentation:
     """A layer of ``thickness`` (um; e.g. a tissue section) bonded to a rigid slide, its free top
     surface at z = 0 indented on the axis by ``probe``. The block is ``width`` wide (default
     3 x thickness), with elements of ``fine_size`` (default fine_extent / 8) under the probe
     out to ``fine_extent`` (um, default: the thickness / 4) and growing by ``ratio`` beyond.
     The base is held in r and z; the force on the slide is the sum of its z reactions.
-    ``adhesion``, ``adhesion_range``: as for ``indentation_problem``."""
+    ``adhesion``, ``adhesion_range``, ``adhesion_bonds``: as for ``indentation_problem``."""
     from ..mesh import graded_edges, tensor_grid
 
     check_positive("thickness", thickness, unit="um")
@@ -175,7 +180,7 @@ def layer_indentation_problem(
     problem = StaticProblem.build(
         mesh, material, tension=tension, fixed=[(n, c, 0.0) for n in base for c in (0, 1)], surface_tags=("top",),
         obstacles=(placed,), travel=(-1.0,), contact_points=contact_points, contact_smoothing=contact_smoothing,
-        adhesion=None if adhesion is None else (adhesion,), adhesion_range=adhesion_range,
+        adhesion=None if adhesion is None else (adhesion,), adhesion_range=adhesion_range, adhesion_bonds=adhesion_bonds,
     )
     dofs = np.asarray(problem.dirichlet_dofs)
     rows = tuple(int(np.searchsorted(dofs, 2 * n + 1)) for n in base)
@@ -309,14 +314,18 @@ def indent(
     )
     programmed = jax.vmap(program)(ts)
     depth = programmed if compliance is None else sol.load
-    forces = jax.vmap(problem.contact_forces)(sol.x, depth)  # (n, n_obstacles): [substrate,] probe
+    # With adhesion bonds the bonds at the outputs are not kept; the substrate has no adhesion
+    # (indentation_problem), so its force needs none, and the probe's is its balance (no inertia).
+    bonds = jnp.zeros_like(problem.initial_history()["bonds"]) if problem.adhesion_bonds else None
+    forces = jax.vmap(lambda x, d: problem.contact_forces(x, d, bonds))(sol.x, depth)  # (n, n_obstacles): [substrate,] probe
     V0 = problem.volume(problem.zeros())
     V = jax.vmap(problem.volume)(sol.x)
     # The held dofs' reactions are part of the substrate's force (pN, downwards).
     held = jnp.sum(sol.reactions[:, jnp.asarray(setup.held_rows)], axis=1)
     substrate = held - forces[:, 0] if setup.probe_index == 1 else held
+    probe_force = substrate if problem.adhesion_bonds else forces[:, setup.probe_index]
     return IndentationResult(
-        ts, depth, forces[:, setup.probe_index], substrate, V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps,
+        ts, depth, probe_force, substrate, V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps,
         programmed,
     )
 

@@ -13,7 +13,9 @@ with g_i the signed distance to obstacle i translated by ``travel_i * load`` alo
 contact term is a one-sided quadratic penalty at the surface nodes or Gauss points (see
 "Contact" in docs/formulation.md); the last is adhesion: a work of adhesion W_i (pN/um) per unit
 current area a in contact, released over a cohesive zone of gaps 0 to ``adhesion_range``
-(``forms.adhesion_profile`` phi).
+(``forms.adhesion_profile`` phi). With ``adhesion_bonds`` the term acts only where the surface
+has touched the obstacle at an earlier converged state (bonds form in contact and hold until
+peeled), a history kept per contact point beside the material's.
 """
 
 from typing import Sequence
@@ -67,6 +69,7 @@ class StaticProblem(eqx.Module):
     region_scale: jax.Array | None = None  # (n_el,) factor on each element's energy, see ``with_region_scale``
     adhesion: jax.Array | None = None  # (n_obs,) work of adhesion W (pN/um) with each obstacle, see ``build``
     adhesion_range: float = eqx.field(static=True, default=0.2)  # um, reach of the cohesive zone
+    adhesion_bonds: bool = eqx.field(static=True, default=False)  # adhesion only where the surface has touched, see ``build``
     tension_law: str = eqx.field(static=True, default="isotropic")  # see ``build`` and ``forms.edge_tension_energy``
 
     @classmethod
@@ -90,6 +93,7 @@ class StaticProblem(eqx.Module):
         area_modulus=0.0,
         adhesion=None,
         adhesion_range: float = 0.2,
+        adhesion_bonds: bool = False,
         tension_law: str = "isotropic",
     ) -> "StaticProblem":
         """Build from a ``Mesh``.
@@ -115,6 +119,12 @@ class StaticProblem(eqx.Module):
         gains -W_i phi(g) per unit current area, phi = 1 in contact falling smoothly to 0 at
         g = ``adhesion_range`` (um; ``forms.adhesion_profile``). A rigid sphere of radius R at
         gap g0 from a plane is pulled by 2 pi R W phi(g0) (tests/test_adhesion.py).
+        adhesion_bonds: the adhesion acts only at contact points that have been in contact
+        (gap <= 0) with the obstacle at an earlier converged state, so a probe is not pulled
+        in on the approach and is held back on the retract where it has touched (bonds that
+        form in contact). The bonds are a history (``initial_history()["bonds"]``, one per
+        edge, contact point and obstacle) updated after each step; they need Gauss contact
+        points (``contact_points`` > 0).
         tension_law: ``"isotropic"`` (tension times the current area) or ``"initial_stress"``
         (a constant second Piola-Kirchhoff stress resultant in a membrane, the thesis's
         implementation; ``forms.edge_initial_stress_work``).
@@ -131,6 +141,11 @@ class StaticProblem(eqx.Module):
                 raise ParameterError(f"adhesion has shape {adhesion.shape}; expected one work of adhesion per obstacle, ({len(obstacles)},)")
             for i, w in enumerate(adhesion):
                 check_nonnegative(f"adhesion[{i}]", float(w), unit="pN/um")
+        if adhesion_bonds and (adhesion is None or int(contact_points) == 0):
+            raise ParameterError(
+                f"adhesion_bonds needs a work of adhesion (adhesion = {None if adhesion is None else list(adhesion)}) "
+                f"and Gauss contact points (contact_points = {int(contact_points)}; expected > 0)"
+            )
         travel = tuple(travel) if len(travel) else (0.0,) * len(obstacles)
         if len(travel) != len(obstacles):
             raise ParameterError(
@@ -203,6 +218,7 @@ class StaticProblem(eqx.Module):
             area_modulus=jnp.asarray(area_modulus, dtype=float),
             adhesion=None if adhesion is None else jnp.asarray(adhesion),
             adhesion_range=float(adhesion_range),
+            adhesion_bonds=bool(adhesion_bonds),
             tension_law=tension_law,
         )
 
@@ -232,10 +248,20 @@ class StaticProblem(eqx.Module):
 
     # -- step arguments -------------------------------------------------------------------
     def initial_history(self):
-        """Internal variables (n_el, nq, ...) of the undeformed state."""
+        """Internal variables (n_el, nq, ...) of the undeformed state; with ``adhesion_bonds``
+        also ``"bonds"`` (n_edges, contact_points, n_obs), 1 where a bond has formed."""
         nq = forms.ELEMENT.weights.shape[0]
         h0 = self.material.initial_history()
-        return jax.tree.map(lambda a: jnp.broadcast_to(a, (self.elements.shape[0], nq) + a.shape), h0)
+        h0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (self.elements.shape[0], nq) + a.shape), h0)
+        if self.adhesion_bonds:
+            h0 = {**h0, "bonds": jnp.zeros((self.surface_edges.shape[0], self.contact_points, len(self.obstacles)))}
+        return h0
+
+    def _split_history(self, history):
+        """(the material's history at the quadrature points, the bonds or None)."""
+        if not self.adhesion_bonds:
+            return history, None
+        return {k: v for k, v in history.items() if k != "bonds"}, history["bonds"]
 
     def _unpack(self, args):
         if isinstance(args, Step):
@@ -243,7 +269,7 @@ class StaticProblem(eqx.Module):
         return args, jnp.asarray(0.0), self.initial_history(), jnp.asarray(0.0)
 
     # -- energies -------------------------------------------------------------------------
-    def _edge_energy(self, x_b, X_b, load, suction=0.0):
+    def _edge_energy(self, x_b, X_b, load, suction=0.0, bonds=None):
         a, a0 = forms.edge_area(x_b), forms.edge_area(X_b)
         e = forms.edge_tension_energy(x_b, X_b, self.tension, self.tension_law)
         e = e + 0.5 * self.area_modulus * (a - a0) ** 2 / jnp.maximum(a0, 1e-300)
@@ -251,11 +277,12 @@ class StaticProblem(eqx.Module):
             # Suction dp pulls on the surface beyond the mouth plane: potential -dp * V_inside.
             e = e - suction * forms.edge_volume_beyond(x_b, self.suction_plane)
         if self.obstacles:
-            e = e + self._edge_contact_energy(x_b, X_b, load, jnp.zeros(len(self.obstacles)))
+            e = e + self._edge_contact_energy(x_b, X_b, load, jnp.zeros(len(self.obstacles)), bonds)
         return e
 
-    def _edge_contact_energy(self, x_b, X_b, load, shifts):
-        """Contact energy of one edge, obstacle i at ``travel_i * load + shifts[i]`` (um)."""
+    def _edge_contact_energy(self, x_b, X_b, load, shifts, bonds=None):
+        """Contact energy of one edge, obstacle i at ``travel_i * load + shifts[i]`` (um);
+        ``bonds`` (contact_points, n_obs): where the adhesion acts (None: everywhere)."""
         pts, w = self._contact_points(x_b, X_b)
         if self.adhesion is not None:
             _, w_now = self._contact_points(x_b, x_b)  # current areas: the same rule on the current edge
@@ -264,7 +291,10 @@ class StaticProblem(eqx.Module):
             gap = jax.vmap(obs.translated(dz * load + s).signed_distance)(pts)
             e = e + jnp.sum(w * forms.penalty_energy(gap, self.contact_stiffness, self.contact_smoothing))
             if self.adhesion is not None:
-                e = e - self.adhesion[i] * jnp.sum(w_now * forms.adhesion_profile(gap, self.adhesion_range))
+                held = forms.adhesion_profile(gap, self.adhesion_range)
+                if bonds is not None:
+                    held = held * bonds[:, i]
+                e = e - self.adhesion[i] * jnp.sum(w_now * held)
         return e
 
     def _contact_points(self, x_b, X_b):
@@ -276,6 +306,7 @@ class StaticProblem(eqx.Module):
         """Total Lagrangian (incremental potential) Pi (pJ) at unknowns ``x``; ``args`` is a
         load parameter or a ``Step``."""
         load, dt, history, suction = self._unpack(args)
+        history, bonds = self._split_history(history)
         u, p = self.split(x)
         X = self.reference_nodes
         pos = X + u
@@ -285,20 +316,23 @@ class StaticProblem(eqx.Module):
         )
         if self.region_scale is not None:
             vol = vol * self.region_scale
-        surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None, None))(
-            pos[self.surface_edges], X[self.surface_edges], load, suction
+        surf = jax.vmap(self._edge_energy, in_axes=(0, 0, None, None, 0 if self.adhesion_bonds else None))(
+            pos[self.surface_edges], X[self.surface_edges], load, suction, bonds
         )
         total = jnp.sum(vol) + jnp.sum(surf)
         if self.spring_dofs is not None:
             total = total + 0.5 * jnp.sum(self.spring_stiffness * x[self.spring_dofs] ** 2)
         return total
 
-    def contact_energy(self, x, load, shifts):
-        """Contact energy with obstacle i moved by ``shifts[i]`` (um) beyond its load travel."""
+    def contact_energy(self, x, load, shifts, bonds=None):
+        """Contact energy with obstacle i moved by ``shifts[i]`` (um) beyond its load travel
+        (``bonds``: the history's, with ``adhesion_bonds``)."""
+        if self.adhesion_bonds and bonds is None:
+            raise ParameterError("with adhesion_bonds the contact energy and forces need the history's bonds (history['bonds'])")
         u, _ = self.split(x)
         X = self.reference_nodes
-        per_edge = jax.vmap(self._edge_contact_energy, in_axes=(0, 0, None, None))(
-            (X + u)[self.surface_edges], X[self.surface_edges], load, shifts
+        per_edge = jax.vmap(self._edge_contact_energy, in_axes=(0, 0, None, None, None if bonds is None else 0))(
+            (X + u)[self.surface_edges], X[self.surface_edges], load, shifts, bonds
         )
         return jnp.sum(per_edge)
 
@@ -315,12 +349,13 @@ class StaticProblem(eqx.Module):
     def full_jacobian(self, x, args):
         """Values of the tangent on ``pattern`` (element and edge Hessians by autodiff)."""
         load, dt, history, suction = self._unpack(args)
+        history, bonds = self._split_history(history)
         u, p = self.split(x)
         X = self.reference_nodes
         pos = X + u
 
-        def edge(z, X_b):
-            return self._edge_energy(z.reshape(3, 2), X_b, load, suction)
+        def edge(z, X_b, b):
+            return self._edge_energy(z.reshape(3, 2), X_b, load, suction, b)
 
         z_e = jnp.concatenate([pos[self.elements].reshape(-1, 18), p], axis=1)
         k_e = jax.vmap(forms.element_tangent, in_axes=(0, 0, None, 0, None))(
@@ -329,7 +364,9 @@ class StaticProblem(eqx.Module):
         if self.region_scale is not None:
             k_e = k_e * self.region_scale[:, None, None]
         z_b = pos[self.surface_edges].reshape(-1, 6)
-        k_b = jax.vmap(jax.jacfwd(jax.jacfwd(edge)))(z_b, X[self.surface_edges])
+        k_b = jax.vmap(jax.jacfwd(jax.jacfwd(edge)), in_axes=(0, 0, 0 if self.adhesion_bonds else None))(
+            z_b, X[self.surface_edges], bonds
+        )
         values = self.pattern.assemble(k_e, k_b)
         if self.spring_dofs is not None:
             values = values.at[self.spring_index].add(
@@ -345,20 +382,29 @@ class StaticProblem(eqx.Module):
         return 1e-10 * self.force_scale
 
     def updated_history(self, x, args):
-        """Internal variables at the quadrature points after a converged step."""
+        """Internal variables at the quadrature points after a converged step; with
+        ``adhesion_bonds`` a contact point in contact (gap <= 0) bonds, and stays bonded."""
         load, dt, history, _ = self._unpack(args)
+        history, bonds = self._split_history(history)
         u, p = self.split(x)
         X = self.reference_nodes
         z_e = jnp.concatenate([(X + u)[self.elements].reshape(-1, 18), p], axis=1)
-        return jax.vmap(forms.element_updated_history, in_axes=(0, 0, None, 0, None))(
+        new = jax.vmap(forms.element_updated_history, in_axes=(0, 0, None, 0, None))(
             z_e, X[self.elements], self.material, history, dt
         )
+        if self.adhesion_bonds:
+            pts, _ = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])  # (n_edges, n_pts, 2)
+            gaps = jnp.stack([jax.vmap(jax.vmap(o.translated(dz * load).signed_distance))(pts)
+                              for o, dz in zip(self.obstacles, self.travel)], axis=-1)
+            new = {**new, "bonds": jnp.maximum(bonds, jax.lax.stop_gradient((gaps <= 0.0).astype(bonds.dtype)))}
+        return new
 
     # -- outputs ----------------------------------------------------------------------------
-    def contact_forces(self, x, load):
-        """Axial force (pN) exerted by the cell on each obstacle (positive along +z)."""
+    def contact_forces(self, x, load, bonds=None):
+        """Axial force (pN) exerted by the cell on each obstacle (positive along +z);
+        ``bonds``: the history's, needed with ``adhesion_bonds``."""
         shifts = jnp.zeros(len(self.obstacles))
-        return -jax.grad(self.contact_energy, argnums=2)(x, load, shifts)
+        return -jax.grad(self.contact_energy, argnums=2)(x, load, shifts, bonds)
 
     def gaps(self, x, load):
         """(n_obs, n_points) signed distances (um) of the surface nodes (and contact points) to

@@ -134,10 +134,11 @@ def _compliant_solve(problem, args, x_guess, give_guess, solver, compliance):
     ok = RESULTS.successful._value
     i = compliance.obstacle
     system, step, program, c = _sg(problem), _sg(args), jax.lax.stop_gradient(args.load), jax.lax.stop_gradient(compliance.compliance)
+    bonds = problem._split_history(step.history)[1]  # the adhesion's bonds, if any: the step's (earlier) ones
 
     def h(d, x0):
         x, code, iters, norm = root_solve(system, _step_args(step, d), x0, solver=solver)
-        return (d - program - c * system.contact_forces(x, d)[i] / system.travel[i], x), (code, iters, norm)
+        return (d - program - c * system.contact_forces(x, d, bonds)[i] / system.travel[i], x), (code, iters, norm)
 
     def cond(s):
         return (s["k"] == 0) | (s["code"] == ok) & (jnp.abs(s["h"]) > compliance.tolerance) & (s["k"] < compliance.max_iterations)
@@ -156,7 +157,7 @@ def _compliant_solve(problem, args, x_guess, give_guess, solver, compliance):
     code = jnp.where((out["code"] == ok) & (jnp.abs(out["h"]) > compliance.tolerance), RESULTS.max_iterations._value, out["code"])
     d_root = out["d"]
     x_root = at_root(problem, _step_args(args, d_root), out["x"], solver=solver)
-    h_root = d_root - args.load - compliance.compliance * problem.contact_forces(x_root, d_root)[i] / problem.travel[i]
+    h_root = d_root - args.load - compliance.compliance * problem.contact_forces(x_root, d_root, bonds)[i] / problem.travel[i]
     d = d_root - h_root / out["slope"]
     return x_root + out["dx_dd"] * (d - d_root), d, code, out["iters"], out["norm"]
 
