@@ -379,6 +379,9 @@ def diagnose(
     unknown = sorted(set(candidates or ()) - set(CANDIDATES))
     if unknown:
         raise ParameterError(f"unknown candidate(s) {unknown}; expected some of {sorted(CANDIDATES)}")
+    if {"adhesion", "bonded_adhesion"} <= set(candidates or ()):
+        raise ParameterError(f"candidates = {list(candidates)}: adhesion and bonded_adhesion are two forms of one effect "
+                             "(one work of adhesion); name one")
     if not tie_bic >= 0.0:
         raise ParameterError(f"tie_bic = {tie_bic!r}; expected a BIC difference >= 0")
     names = [n for n in (DEFAULT_CANDIDATES if candidates is None else candidates)

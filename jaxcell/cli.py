@@ -747,7 +747,8 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument("--report", help="write diagnosis.json, residuals.csv and residuals.png into this folder")
     diag.add_argument("--candidates", type=_candidate_list, default=None,
                       help="comma-separated effects to try (default: fitting.diagnose.DEFAULT_CANDIDATES, "
-                           "every candidate but adhesion and bonded_adhesion, which are tried only when named)")
+                           "every candidate but adhesion and bonded_adhesion, which are tried only when named, "
+                           "one of the two at a time)")
     diag.add_argument("--no-mesh-correction", action="store_true",
                       help="do not correct the fit mesh's discretisation error by the mesh one level finer")
     diag.add_argument("--checkpoint", metavar="FILE",

@@ -107,6 +107,10 @@ def test_an_adhesive_probe_holds_the_cell_back_on_the_retract():
     assert abs(fb[0]) < 1e-9 * np.max(f_base) and fb[-1] < -0.01 * np.max(f_base)
     with pytest.raises(ParameterError, match="two forms of one effect"):
         IndentationModel(extensions=("adhesion", "bonded_adhesion"))
+    from fitting.diagnose import diagnose
+
+    with pytest.raises(ParameterError, match="candidates = .*two forms of one effect"):
+        diagnose([curve], model=base, candidates=["adhesion", "bonded_adhesion"])
 
 
 def test_bonds_mask_the_adhesion_and_all_bonds_give_the_hat_box_pull():
@@ -130,9 +134,9 @@ def test_bonds_mask_the_adhesion_and_all_bonds_give_the_hat_box_pull():
         _sphere_under_plane(1, gap, contact_points=0, adhesion_bonds=True)
 
 
-def test_bonds_form_where_the_surface_touches_and_stay():
-    """The history update: a contact point bonds when its gap is <= 0 and keeps its bond once
-    the surface has moved away."""
+def test_bonds_form_where_the_surface_touches_hold_inside_the_reach_and_break_beyond_it():
+    """The history update: a contact point bonds when its gap is <= 0, keeps its bond while the
+    surface moves away by less than the reach, and loses it beyond the reach."""
     from jaxcell.problems.static import Step
 
     problem = _sphere_under_plane(2, 0.0, contact_points=8, adhesion_bonds=True)
@@ -148,6 +152,18 @@ def test_bonds_form_where_the_surface_touches_and_stay():
     h2 = problem.updated_history(-u, Step(0.0, 0.0, h1))  # the pole 0.01 um away from the plane
     assert float(jnp.min(problem.gaps(-u, 0.0))) > 0.0
     assert np.array_equal(np.asarray(h2["bonds"]), np.asarray(h1["bonds"]))
+    away = jnp.tile(jnp.array([0.0, -2.0 * REACH]), problem.n_nodes)  # the whole cell moved 2 reaches down
+    away = jnp.concatenate([away, jnp.zeros(problem.n_dofs - away.shape[0])])
+    assert float(jnp.min(problem.gaps(away, 0.0))) > REACH
+    h3 = problem.updated_history(away, Step(0.0, 0.0, h1))
+    assert float(jnp.max(h3["bonds"])) == 0.0
+    # and the bonds need a time-stepped solve and a boolean switch
+    from jaxcell.problems.static import solve_static
+
+    with pytest.raises(ParameterError, match="solve_static has no history"):
+        solve_static(problem, [0.0])
+    with pytest.raises(ParameterError, match="adhesion_bonds = 'yes'"):
+        _sphere_under_plane(1, 0.0, contact_points=8, adhesion_bonds="yes")
 
 
 def test_bonded_adhesive_tangent_is_the_derivative_of_its_residual():

@@ -323,6 +323,10 @@ def indent(
     # The held dofs' reactions are part of the substrate's force (pN, downwards).
     held = jnp.sum(sol.reactions[:, jnp.asarray(setup.held_rows)], axis=1)
     substrate = held - forces[:, 0] if setup.probe_index == 1 else held
+    if problem.adhesion_bonds and setup.probe_index == 1:
+        # the substrate's force above holds only if the substrate itself does not adhere
+        substrate = eqx.error_if(substrate, problem.adhesion[0] != 0.0,
+                                 "indent with adhesion_bonds: the substrate (obstacle 0) must not adhere (adhesion[0] = 0)")
     probe_force = substrate if problem.adhesion_bonds else forces[:, setup.probe_index]
     return IndentationResult(
         ts, depth, probe_force, substrate, V / V0 - 1.0, sol.result, sol.accepted_steps, sol.rejected_steps,

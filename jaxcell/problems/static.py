@@ -14,8 +14,8 @@ contact term is a one-sided quadratic penalty at the surface nodes or Gauss poin
 "Contact" in docs/formulation.md); the last is adhesion: a work of adhesion W_i (pN/um) per unit
 current area a in contact, released over a cohesive zone of gaps 0 to ``adhesion_range``
 (``forms.adhesion_profile`` phi). With ``adhesion_bonds`` the term acts only where the surface
-has touched the obstacle at an earlier converged state (bonds form in contact and hold until
-peeled), a history kept per contact point beside the material's.
+has touched the obstacle at an earlier converged state (bonds form in contact and break once
+peeled beyond the reach), a history kept per contact point beside the material's.
 """
 
 from typing import Sequence
@@ -120,11 +120,13 @@ class StaticProblem(eqx.Module):
         g = ``adhesion_range`` (um; ``forms.adhesion_profile``). A rigid sphere of radius R at
         gap g0 from a plane is pulled by 2 pi R W phi(g0) (tests/test_adhesion.py).
         adhesion_bonds: the adhesion acts only at contact points that have been in contact
-        (gap <= 0) with the obstacle at an earlier converged state, so a probe is not pulled
-        in on the approach and is held back on the retract where it has touched (bonds that
-        form in contact). The bonds are a history (``initial_history()["bonds"]``, one per
-        edge, contact point and obstacle) updated after each step; they need Gauss contact
-        points (``contact_points`` > 0).
+        (gap <= 0) with the obstacle at an earlier converged state and not peeled beyond
+        ``adhesion_range`` since, so a probe is not pulled in on the approach and is held back
+        on the retract where it has touched (bonds that form in contact). The bonds are a
+        history (``initial_history()["bonds"]``, one per edge, contact point and obstacle)
+        updated after each converged step, so they need a time-stepped solve
+        (``solve_transient``, ``indent``), not ``solve_static``, and Gauss contact points
+        (``contact_points`` > 0).
         tension_law: ``"isotropic"`` (tension times the current area) or ``"initial_stress"``
         (a constant second Piola-Kirchhoff stress resultant in a membrane, the thesis's
         implementation; ``forms.edge_initial_stress_work``).
@@ -141,6 +143,11 @@ class StaticProblem(eqx.Module):
                 raise ParameterError(f"adhesion has shape {adhesion.shape}; expected one work of adhesion per obstacle, ({len(obstacles)},)")
             for i, w in enumerate(adhesion):
                 check_nonnegative(f"adhesion[{i}]", float(w), unit="pN/um")
+        if not isinstance(adhesion_bonds, (bool, np.bool_)):
+            raise ParameterError(f"adhesion_bonds = {adhesion_bonds!r}; expected True or False")
+        if adhesion_bonds and not isinstance(material.initial_history(), dict):
+            raise ParameterError(f"adhesion_bonds needs a material whose history is a dict; {type(material).__name__}'s is "
+                                 f"{type(material.initial_history()).__name__}")
         if adhesion_bonds and (adhesion is None or int(contact_points) == 0):
             raise ParameterError(
                 f"adhesion_bonds needs a work of adhesion (adhesion = {None if adhesion is None else list(adhesion)}) "
@@ -383,7 +390,8 @@ class StaticProblem(eqx.Module):
 
     def updated_history(self, x, args):
         """Internal variables at the quadrature points after a converged step; with
-        ``adhesion_bonds`` a contact point in contact (gap <= 0) bonds, and stays bonded."""
+        ``adhesion_bonds`` a contact point in contact (gap <= 0) bonds, and its bond breaks
+        once it is beyond the adhesion's reach."""
         load, dt, history, _ = self._unpack(args)
         history, bonds = self._split_history(history)
         u, p = self.split(x)
@@ -396,7 +404,8 @@ class StaticProblem(eqx.Module):
             pts, _ = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])  # (n_edges, n_pts, 2)
             gaps = jnp.stack([jax.vmap(jax.vmap(o.translated(dz * load).signed_distance))(pts)
                               for o, dz in zip(self.obstacles, self.travel)], axis=-1)
-            new = {**new, "bonds": jnp.maximum(bonds, jax.lax.stop_gradient((gaps <= 0.0).astype(bonds.dtype)))}
+            gaps = jax.lax.stop_gradient(gaps)
+            new = {**new, "bonds": jnp.where(gaps <= 0.0, 1.0, jnp.where(gaps >= self.adhesion_range, 0.0, bonds))}
         return new
 
     # -- outputs ----------------------------------------------------------------------------
@@ -486,6 +495,9 @@ def solve_static(
     raises ``SolverError`` naming the load, the step and the residual; otherwise inspect
     ``StaticSolution.result`` (failed loads hold the last converged state, never NaN).
     """
+    if problem.adhesion_bonds:
+        raise ParameterError("solve_static has no history, so adhesion bonds (adhesion_bonds=True) would never form; "
+                             "use solve_transient (or indent)")
     loads = jnp.asarray(loads, dtype=float)
     x0 = problem.zeros() if x0 is None else jnp.asarray(x0, dtype=float)
     sol = _solve_static(problem, loads, x0, solver, max_cutbacks, min_fraction)
