@@ -32,7 +32,7 @@ from jaxcell.solvers.linear import run_compiled
 from .data import ForceCurve
 from .checkpoint import CheckpointError, FitStore, code_version, decode_fit, encode_fit, fingerprint
 from .fit import CompiledResiduals, FitResult, fit_least_squares, joint_residuals
-from .model import EXTENSIONS, INSTRUMENT, IndentationModel, extension_start, needs_compliant_probe
+from .model import ADHESION_FORMS, EXTENSIONS, INSTRUMENT, IndentationModel, extension_start, needs_compliant_probe
 from .residuals import summarise
 
 #: candidate effect -> (model extension or None for an instrument effect, its free parameters)
@@ -57,7 +57,7 @@ CANDIDATES = {
 #: 2 and -20 pN at refinement 3 for the same work of adhesion, and nearly independent of it
 #: (2 to 12 pN/um), so a fit of W measures the mesh. Tensile forces in the data are reported
 #: instead (``Diagnosis.tensile_force_pN``).
-DEFAULT_CANDIDATES = tuple(n for n in CANDIDATES if n not in ("adhesion", "bonded_adhesion"))
+DEFAULT_CANDIDATES = tuple(n for n in CANDIDATES if n not in ADHESION_FORMS)
 
 #: Values at which an extension is absent (the superset model then equals the base model):
 #: a second mode of negligible modulus (1e-9 G) is used for "absent".
@@ -379,7 +379,7 @@ def diagnose(
     unknown = sorted(set(candidates or ()) - set(CANDIDATES))
     if unknown:
         raise ParameterError(f"unknown candidate(s) {unknown}; expected some of {sorted(CANDIDATES)}")
-    if {"adhesion", "bonded_adhesion"} <= set(candidates or ()):
+    if ADHESION_FORMS <= set(candidates or ()):
         raise ParameterError(f"candidates = {list(candidates)}: adhesion and bonded_adhesion are two forms of one effect "
                              "(one work of adhesion); name one")
     if not tie_bic >= 0.0:
@@ -585,7 +585,7 @@ def diagnose(
         statement += (f"; the data cannot tell {name} from " + " or ".join(f"{n} (BIC {d:+.2g})" for n, d in rivals)
                       + f", which fit{'s' if len(rivals) == 1 else ''} within {tie_bic:g} in BIC")
     tensile = _tensile_force(curves, final.noise * np.asarray(scales).min())
-    if tensile < 0.0 and not (candidates and {"adhesion", "bonded_adhesion"} & set(candidates)):
+    if tensile < 0.0 and not (candidates and ADHESION_FORMS & set(candidates)):
         peak = max(float(np.max(c.force_pN)) for c in curves)
         statement += (f"; the data pull on the probe (down to {tensile:.4g} pN, {-tensile / peak:.1%} of the peak force), which a "
                       "frictionless contact cannot do: adhesion is likely (the 'adhesion' and 'bonded_adhesion' candidates "

@@ -61,7 +61,7 @@ INSTRUMENT = {"contact_offset": 0.0, "force_offset": 0.0, "force_tilt": 0.0, "fo
 #:   the model (a cohesive zone): it pulls the probe in on the approach and holds it back on
 #:   the retract;
 #: - ``bonded_adhesion``: the same work of adhesion acting only where the cell has touched the
-#:   probe (bonds form in contact and hold until peeled; ``StaticProblem.build``'s
+#:   probe (bonds form in contact and break once peeled beyond the reach; ``StaticProblem.build``'s
 #:   ``adhesion_bonds``): no pull on the approach, a tensile force on the retract.
 EXTENSIONS = {
     "long_term_modulus": {"G_inf": ("G", 0.1)},
@@ -72,6 +72,9 @@ EXTENSIONS = {
     "adhesion": {"adhesion_work": (None, 1.0)},
     "bonded_adhesion": {"adhesion_work": (None, 1.0)},
 }
+
+#: the two forms of adhesion, which share ``adhesion_work``: a model takes one of them
+ADHESION_FORMS = frozenset({"adhesion", "bonded_adhesion"})
 
 NUCLEUS_RADIUS_FRACTION = 0.6
 
@@ -87,7 +90,7 @@ def _check_extensions(model: str, extensions) -> None:
     unknown = sorted(set(extensions) - set(EXTENSIONS))
     if unknown or (extensions and model != "maxwell"):
         raise ParameterError(f"extensions = {list(extensions)}: expected some of {sorted(EXTENSIONS)}, on the maxwell model")
-    if {"adhesion", "bonded_adhesion"} <= set(extensions):
+    if ADHESION_FORMS <= set(extensions):
         raise ParameterError(f"extensions = {list(extensions)}: adhesion and bonded_adhesion are two forms of one effect; take one")
 
 
@@ -198,7 +201,7 @@ class IndentationModel:
         ext = tuple(self.extensions)
         mat = material(self.model, values, scheme=self.scheme, finite_strain=self.finite_strain, extensions=ext)
         layer = self.layer_thickness is not None
-        adhesive = bool({"adhesion", "bonded_adhesion"} & set(ext))
+        adhesive = bool(ADHESION_FORMS & set(ext))
         sticky = {"adhesion": 0.0, "adhesion_range": self.adhesion_range, "adhesion_bonds": "bonded_adhesion" in ext} if adhesive else {}
         if layer:
             base = layer_indentation_problem(

@@ -31,8 +31,8 @@ OUT = os.path.join(HERE, "results", "thesis_transits.json")
 #: the abstract give it (30.8 Pa s; Table IV rounds it to 31)
 CELLS = {"passive": (185.0, 31.0), "1e-9 M": (625.0, 104.0), "1e-6 M": (1350.0, 225.0), "passive 30.8": (185.0, 30.8)}
 #: thesis sec. 7 (s): cell -> {a*: time}
-THESIS = {"passive": {40: 1.1, 2: 6.39}, "1e-9 M": {40: 5.00, 2: 25.0}, "1e-6 M": {40: 10.8, 2: 54.1},
-          "passive 30.8": {40: 1.1, 2: 6.39}}
+THESIS = {"passive": {40: 1.1, 2: 6.39}, "1e-9 M": {40: 5.00, 2: 25.0}, "1e-6 M": {40: 10.8, 2: 54.1}}
+THESIS["passive 30.8"] = THESIS["passive"]
 CELL_RADIUS, DP, R_MIN, GAMMA = 4.0, 28.0, 2.5, 31.0
 LAWS = ("isotropic", "initial_stress")
 

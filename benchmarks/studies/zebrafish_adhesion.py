@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from fitting import load_afm
+from fitting.model import IndentationModel
 from jaxcell._atomic import write_text_atomic
 from jaxcell._config import enable_compilation_cache
 from jaxcell.contact import Sphere
@@ -43,12 +44,20 @@ CASES = [(0.2, 0.0, False), (0.2, 1.0, False), (0.2, 5.0, False), (1.0, 5.0, Fal
          (4.0, 2.0, True), (4.0, 3.0, True), (4.0, 5.0, True)]
 
 
+def _rmse(force, curve) -> dict:
+    """RMSE (pN) of ``force`` against the curve over the whole cycle, the approach and the retract."""
+    err = np.asarray(force) - np.asarray(curve.force_pN)
+    turn = int(np.argmax(curve.depth_um))
+    rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
+    return dict(rmse_pN=rms(err), rmse_approach_pN=rms(err[: turn + 1]), rmse_retract_pN=rms(err[turn + 1:]))
+
+
 def run(curve, reach, work, bonds) -> dict:
     depth = np.asarray(curve.depth_um)
-    extent = 1.5 * (np.sqrt(2.0 * BEAD * depth.max()) + depth.max())  # IndentationModel's layer mesh
+    mesh = IndentationModel("maxwell", Sphere(BEAD, BEAD), layer_thickness=LAYER)  # the fits' layer mesh
     setup = layer_indentation_problem(maxwell(G, MU, scheme="exponential"), thickness=LAYER, probe=Sphere(BEAD, BEAD),
-                                      fine_extent=extent, fine_size=extent / 8.0, contact_smoothing=0.005,
-                                      adhesion=work, adhesion_range=reach, adhesion_bonds=bonds)
+                                      fine_extent=mesh._layer_extent(curve), fine_size=mesh._layer_fine_size(curve),
+                                      contact_smoothing=0.005, adhesion=work, adhesion_range=reach, adhesion_bonds=bonds)
     times = jnp.asarray(curve.time_s - curve.time_s[0])
     args = dict(controller=StepController(adaptive=False), dt0=1.0, max_depth_step=STEP)
     t0 = time.perf_counter()
@@ -58,12 +67,8 @@ def run(curve, reach, work, bonds) -> dict:
     except SolverError as e:
         return {**row, "failed": str(e).split("\n")[0], "wall_s": round(time.perf_counter() - t0, 1)}
     f = np.asarray(res.force_pN)
-    turn = int(np.argmax(depth))
-    err = f - np.asarray(curve.force_pN)
-    return {**row, "failed": None, "force_at_touch_pN": float(f[0]), "most_tensile_pN": float(f.min()),
-            "rmse_pN": float(np.sqrt(np.mean(err**2))), "rmse_approach_pN": float(np.sqrt(np.mean(err[: turn + 1] ** 2))),
-            "rmse_retract_pN": float(np.sqrt(np.mean(err[turn + 1:] ** 2))), "force_pN": [round(float(v), 1) for v in f],
-            "wall_s": round(time.perf_counter() - t0, 1)}
+    return {**row, "failed": None, "force_at_touch_pN": float(f[0]), "most_tensile_pN": float(f.min()), **_rmse(f, curve),
+            "force_pN": [round(float(v), 1) for v in f], "wall_s": round(time.perf_counter() - t0, 1)}
 
 
 def fit(reach=4.0, work=2.0) -> dict:
@@ -71,7 +76,6 @@ def fit(reach=4.0, work=2.0) -> dict:
     package's model of the section), from the base fit and ``work``; the result is appended to
     ``results/zebrafish_adhesion_fit.jsonl``."""
     from fitting import fit_least_squares
-    from fitting.model import IndentationModel
 
     curve = load_afm(DATA, segment="cycle").curve.downsampled(POINTS)
     model = IndentationModel("maxwell", Sphere(BEAD, BEAD), layer_thickness=LAYER, max_depth_step=STEP,
@@ -81,11 +85,7 @@ def fit(reach=4.0, work=2.0) -> dict:
     res = fit_least_squares(model.residuals(curve, start), start, ("G", "mu", "adhesion_work"), throw=False,
                             progress=lambda i, cost=None: print(f"iteration {i}: cost {cost} pN^2", flush=True))
     f = np.asarray(model.simulator(curve, res.values)(res.values))
-    err = f - np.asarray(curve.force_pN)
-    turn = int(np.argmax(curve.depth_um))
-    row = dict(reach_um=reach, start_W=work, converged=bool(res.converged), message=res.message, rmse_pN=float(res.rmse),
-               rmse_approach_pN=float(np.sqrt(np.mean(err[: turn + 1] ** 2))),
-               rmse_retract_pN=float(np.sqrt(np.mean(err[turn + 1:] ** 2))),
+    row = dict(reach_um=reach, start_W=work, converged=bool(res.converged), message=res.message, **_rmse(f, curve),
                values={k: float(res.values[k]) for k in ("G", "mu", "adhesion_work")},
                ci95={k: [float(a) for a in v] for k, v in res.ci95.items()}, iterations=int(res.iterations),
                force_pN=[round(float(v), 1) for v in f], wall_s=round(time.perf_counter() - t0, 1))

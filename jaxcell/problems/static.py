@@ -401,7 +401,7 @@ class StaticProblem(eqx.Module):
             z_e, X[self.elements], self.material, history, dt
         )
         if self.adhesion_bonds:
-            pts, _ = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])  # (n_edges, n_pts, 2)
+            pts = self._contact_point_positions(u)
             gaps = jnp.stack([jax.vmap(jax.vmap(o.translated(dz * load).signed_distance))(pts)
                               for o, dz in zip(self.obstacles, self.travel)], axis=-1)
             gaps = jax.lax.stop_gradient(gaps)
@@ -415,6 +415,11 @@ class StaticProblem(eqx.Module):
         shifts = jnp.zeros(len(self.obstacles))
         return -jax.grad(self.contact_energy, argnums=2)(x, load, shifts, bonds)
 
+    def _contact_point_positions(self, u):
+        """Current positions (n_edges, points, 2) of every surface edge's contact points (um)."""
+        X = self.reference_nodes
+        return jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])[0]
+
     def gaps(self, x, load):
         """(n_obs, n_points) signed distances (um) of the surface nodes (and contact points) to
         each obstacle."""
@@ -422,9 +427,7 @@ class StaticProblem(eqx.Module):
         nodes = self.surface_edges.ravel()  # shared nodes repeat; harmless for a minimum
         pos = self.reference_nodes[nodes] + u[nodes]
         if self.contact_points:
-            X = self.reference_nodes
-            pts, _ = jax.vmap(self._contact_points)((X + u)[self.surface_edges], X[self.surface_edges])
-            pos = jnp.concatenate([pos, pts.reshape(-1, 2)])
+            pos = jnp.concatenate([pos, self._contact_point_positions(u).reshape(-1, 2)])
         return jnp.stack(
             [jax.vmap(o.translated(dz * load).signed_distance)(pos) for o, dz in zip(self.obstacles, self.travel)]
         ) if self.obstacles else jnp.zeros((0, nodes.shape[0]))
