@@ -95,3 +95,32 @@ def test_gradient_through_the_whole_time_loop():
     assert float(grad[0]) == pytest.approx(float(fd_G), rel=1e-6)
     assert float(grad[1]) == pytest.approx(float(fd_mu), rel=1e-6)
     assert float(tangent) == pytest.approx(float(grad[0]), rel=1e-9)
+
+
+def test_predictor_and_kept_tangents_change_iterations_not_states():
+    """Starting each step's Newton solve from the extrapolated state, and keeping a tangent
+    while the residual falls fast, change only how the root is reached: on a fixed step
+    sequence the forces of an indentation cycle agree with the plain Newton run to 1e-8 of the
+    peak (Newton stops at a residual of 1e-10 of the force scale, and the probe's force sums
+    the contact nodes' residual entries), and the predictor needs fewer Newton iterations."""
+    from jaxcell.problems.indentation import indentation_problem, triangle_program
+    from jaxcell.solvers import Newton
+
+    setup = indentation_problem(maxwell(185.0, 31.0), tension=31.0, refinement=1)
+    program = triangle_program(1.0, 5.0)
+    ts = np.linspace(0.0, 0.4, 9)
+    fixed_steps = StepController(adaptive=False, dt_max=0.01)
+
+    def run(predictor, solver):
+        sol = solve_transient(setup.problem, ts, load=program, controller=fixed_steps, adjoint="forward",
+                              predictor=predictor, solver=solver)
+        force = jax.vmap(lambda x, d: setup.problem.contact_forces(x, d)[1])(sol.x, jax.vmap(program)(ts))
+        return np.asarray(force), int(sol.newton_iterations), int(sol.accepted_steps)
+
+    plain, plain_iterations, plain_steps = run(False, Newton())
+    predicted, predicted_iterations, predicted_steps = run(True, Newton())
+    kept, _, kept_steps = run(True, Newton(tangent_reuse=0.3))
+    assert plain_steps == predicted_steps == kept_steps
+    assert np.max(np.abs(predicted - plain)) < 1e-8 * np.max(np.abs(plain))
+    assert np.max(np.abs(kept - plain)) < 1e-8 * np.max(np.abs(plain))
+    assert predicted_iterations < 0.7 * plain_iterations

@@ -284,6 +284,7 @@ def indent(
     checkpoints: int | None = None,
     throw: bool = True,
     compliance=None,
+    predictor: bool = True,
 ) -> IndentationResult:
     """Run the probe ``program`` (depth in um against time in s) and report at ``times`` (s).
 
@@ -295,7 +296,8 @@ def indent(
     the cell is indented by the program's depth less that (solved within each step); the
     result's ``depth_um`` is then the cell's indentation and ``programmed_depth_um`` the program's.
     None (a rigid probe) compiles no compliant step; 0 runs it, with the derivative in the
-    compliance that the rigid step lacks.
+    compliance that the rigid step lacks. ``predictor``: each step starts Newton from the
+    extrapolated state (``solve_transient``).
     """
     ts = jnp.atleast_1d(jnp.asarray(times, dtype=float))
     if not isinstance(ts, jax.core.Tracer) and (float(ts[0]) != 0.0 or np.any(np.diff(np.asarray(ts)) <= 0)):
@@ -310,7 +312,7 @@ def indent(
     sol = solve_transient(
         problem, ts, load=program, dt0=dt0, controller=controller, solver=solver, max_steps=max_steps, adjoint=adjoint,
         checkpoints=checkpoints, throw=throw,
-        compliance=None if compliance is None else Compliance(compliance, obstacle=setup.probe_index),
+        compliance=None if compliance is None else Compliance(compliance, obstacle=setup.probe_index), predictor=predictor,
     )
     programmed = jax.vmap(program)(ts)
     depth = programmed if compliance is None else sol.load

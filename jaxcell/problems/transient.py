@@ -183,7 +183,7 @@ def _error_norm(problem, x, args, h_new, controller):
 
 @eqx.filter_jit
 def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints=None,
-               compliance=None):
+               compliance=None, predict=True):
     n_save = ts.shape[0]
     x0 = x0.at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
     x_rest = problem.zeros().at[problem.dirichlet_dofs].set(problem.prescribed(load(0.0)))
@@ -217,6 +217,7 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
         r0 = jnp.zeros(problem.dirichlet_dofs.shape[0])
     init = dict(
         t=jnp.asarray(0.0), dt=jnp.asarray(dt0, dtype=float), x=x0, h=h0, r=r0, k=jnp.asarray(0), xs=xs, rs=rs, ls=ls,
+        velocity=jnp.zeros_like(x0),
         d=d0, give=d0 - load(0.0),
         jmin=jax.lax.stop_gradient(problem.min_jacobian(x0 if instantaneous else x_rest)),
         acc=jnp.asarray(0), rej=jnp.asarray(0), code=jnp.asarray(code0), iters=jnp.asarray(it0), norm=jnp.asarray(norm0),
@@ -234,8 +235,11 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
         t_new = jnp.where(lands, t_target, t + dt)
         saving_now = lands & (remaining <= 0.0)  # output time already reached (e.g. t = 0)
         program = load(t_new)
+        # The step starts from the state extrapolated along the last accepted step (a guess:
+        # the root does not depend on it, only the Newton iterations do).
+        guess = s["x"] + dt * s["velocity"] if predict else s["x"]
         x_new, d_new, code, iters, norm = _step_solve(
-            problem, Step(program, dt, s["h"], suction(t_new)), s["x"], s["give"], solver, compliance
+            problem, Step(program, dt, s["h"], suction(t_new)), guess, s["give"], solver, compliance
         )
         args = Step(d_new, dt, s["h"], suction(t_new))
         j_new = jax.lax.stop_gradient(problem.min_jacobian(x_new))
@@ -267,6 +271,8 @@ def _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, a
             t=jnp.where(accept, t_new, t),
             dt=dt_next,
             x=keep(jnp.where(saving_now, s["x"], x_new), s["x"]),
+            velocity=jax.lax.stop_gradient(
+                jnp.where(accept & ~saving_now, (x_new - s["x"]) / jnp.where(dt > 0, dt, 1.0), s["velocity"])),
             h=keep(h_out, s["h"]),
             r=keep(r_out, s["r"]),
             k=k + store,
@@ -313,6 +319,7 @@ def solve_transient(
     checkpoints: int | None = None,
     throw: bool = True,
     compliance: Compliance | None = None,
+    predictor: bool = True,
 ) -> TransientSolution:
     """Integrate from t = 0 and return the states at the times ``save_at`` (s, increasing).
 
@@ -329,6 +336,9 @@ def solve_transient(
     like n log n. ``None`` lets equinox derive the number from ``max_steps`` (fastest, most
     memory). With a ``compliance`` the load parameter gives way under the force on one obstacle
     (``Compliance``); the solution's ``load`` holds the load reached at each output time.
+    ``predictor``: each step's Newton solve starts from the state extrapolated linearly along
+    the last accepted step (False: from that step's state); the states reached do not depend
+    on it beyond the Newton tolerance.
     """
     ts = jnp.atleast_1d(jnp.asarray(save_at, dtype=float))
     check_positive("dt0", dt0, unit="s")
@@ -346,7 +356,8 @@ def solve_transient(
             raise ParameterError(
                 f"compliance.obstacle = {compliance.obstacle} must name a moving obstacle (one of {len(problem.obstacles)}, non-zero travel)"
             )
-    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints, compliance)
+    sol = _transient(problem, ts, load, suction, dt0, controller, solver, max_steps, adjoint, instantaneous, x0, checkpoints, compliance,
+                     predictor)
     if throw:
         if isinstance(sol.result, jax.core.Tracer):
             xs = eqx.error_if(sol.x, sol.result != RESULTS.successful._value, "solve_transient failed")

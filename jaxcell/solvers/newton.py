@@ -43,6 +43,10 @@ class Newton(eqx.Module):
     max_iterations: int = eqx.field(static=True, default=30)
     max_backtracks: int = eqx.field(static=True, default=10)
     linear_solver: AbstractLinearSolver = AutoLinearSolver()
+    # Modified Newton: the tangent of an earlier iteration is kept while each iteration still
+    # divides the residual norm by at least 1 / tangent_reuse (0: a fresh tangent every
+    # iteration). A kept tangent that does not reduce the residual is replaced at once.
+    tangent_reuse: float = eqx.field(static=True, default=0.0)
 
 
 def _merit(r):
@@ -55,13 +59,18 @@ def newton_iterate(system, x0, load, solver: Newton):
     tol = solver.rtol * system.residual_tolerance()
     r0 = system.full_residual(x0, load)
 
+    reuse = solver.tangent_reuse > 0.0
+
     def cond(state):
-        _, r, k, done, failed = state
+        _, r, k, done, failed, _, _ = state
         return (~done) & (~failed) & (k < solver.max_iterations)
 
     def body(state):
-        x, r, k, _, _ = state
-        values = system.full_jacobian(x, load)
+        x, r, k, _, _, kept, fresh = state
+        if reuse:
+            values = jax.lax.cond(fresh, lambda: system.full_jacobian(x, load), lambda: kept)
+        else:
+            values = system.full_jacobian(x, load)
         dx = -solver.linear_solver.solve(system.pattern, values, r)
         # A trust-region-like cap: a nearly free rigid mode (a cell held only by unilateral
         # contact) must not be thrown far away before the contact engages.
@@ -69,9 +78,12 @@ def newton_iterate(system, x0, load, solver: Newton):
         dx = dx * jnp.minimum(1.0, solver.max_step / jnp.maximum(biggest, 1e-300))
         m0 = _merit(r)
 
+        # a kept tangent gets the full step only (no backtracking: a fresh tangent is cheaper)
+        backtracks = jnp.where(fresh, solver.max_backtracks, 1) if reuse else solver.max_backtracks
+
         def ls_cond(ls):
             alpha, m_new, _, j = ls
-            return (m_new > (1.0 - 1e-4 * alpha) * m0) & (j < solver.max_backtracks)
+            return (m_new > (1.0 - 1e-4 * alpha) * m0) & (j < backtracks)
 
         def ls_body(ls):
             alpha, _, _, j = ls
@@ -83,20 +95,29 @@ def newton_iterate(system, x0, load, solver: Newton):
             ls_cond, ls_body, (jnp.array(1.0), jnp.array(jnp.inf), r, jnp.array(0))
         )
         accepted = jnp.isfinite(m_new)
+        if reuse:
+            # a kept tangent earns its keep only by a full step that contracts fast enough;
+            # otherwise the step is redone from x with a fresh one
+            fast = (alpha == 1.0) & (m_new <= solver.tangent_reuse**2 * m0)
+            accepted = accepted & (fresh | fast)
+            fresh_next = ~fast
+        else:
+            fresh_next = jnp.asarray(True)
         # Near round-off the merit may stall; accept the full step only if it is finite.
         x_new = jnp.where(accepted, x + alpha * dx, x)
         r_new = jnp.where(accepted, r_new, r)
         norm = jnp.sqrt(_merit(r_new))
         # At the round-off floor of stiff penalties the residual stalls slightly above tol
         # while the increments vanish: that is convergence too.
-        tiny_step = system.max_displacement(alpha * dx) <= solver.step_tolerance
+        tiny_step = accepted & (system.max_displacement(alpha * dx) <= solver.step_tolerance)
         done = (norm <= tol) | (tiny_step & (norm <= 100.0 * tol))
-        failed = ~accepted | ~jnp.all(jnp.isfinite(dx))
-        return x_new, r_new, k + 1, done, failed
+        failed = (~accepted & fresh) | ~jnp.all(jnp.isfinite(dx)) & fresh
+        return x_new, r_new, k + 1, done, failed, values if reuse else kept, fresh_next
 
     norm0 = jnp.sqrt(_merit(r0))
-    state = (x0, r0, jnp.array(0), norm0 <= tol, ~jnp.isfinite(norm0))
-    x, r, k, done, failed = jax.lax.while_loop(cond, body, state)
+    kept0 = jnp.zeros(system.pattern.nnz) if reuse else jnp.zeros(0)
+    state = (x0, r0, jnp.array(0), norm0 <= tol, ~jnp.isfinite(norm0), kept0, jnp.asarray(True))
+    x, r, k, done, failed, _, _ = jax.lax.while_loop(cond, body, state)
     norm = jnp.sqrt(_merit(r))
     result = RESULTS.where(
         done,
