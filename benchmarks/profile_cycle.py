@@ -178,21 +178,25 @@ def report(p):
         "to Newton's tolerance; on a fixed step sequence the variants agree to 1e-8 of the peak "
         "(`tests/test_transient.py`).",
         "",
-        "### Where a step's time goes (pieces jitted on their own at a state in contact)",
+        "### Where a Newton iteration's time goes (each piece jitted alone at a state in contact)",
         "",
-        "| piece | ms per call, median (min-max) | calls per cycle (first variant) | s per cycle | share of its wall time |",
+        "| piece | ms per call, median (min-max) | calls per cycle (first variant) | s per cycle | share of the pieces' sum |",
         "| :-- | --: | --: | --: | --: |",
     ]
-    total = base["cycle"].median
+    accounted = p["accounted"]
     for name, t in p["timings"].items():
         n = p["per_cycle"].get(name)
         if n is None:
             lines.append(f"| {name} | {ms(t)} | (alternative) | | |")
         else:
-            lines.append(f"| {name} | {ms(t)} | {n} | {t.median * n:.2f} | {100 * t.median * n / total:.0f}% |")
-    lines.append(f"| accounted for | | | {p['accounted']:.2f} | {100 * p['accounted'] / total:.0f}% |")
-    lines.append(f"| the rest (loop, extra line-search residuals, dispatch) | | | {total - p['accounted']:.2f} | "
-                 f"{100 * (total - p['accounted']) / total:.0f}% |")
+            lines.append(f"| {name} | {ms(t)} | {n} | {t.median * n:.2f} | {100 * t.median * n / accounted:.0f}% |")
+    lines += [
+        "",
+        f"The pieces add up to {accounted:.1f} s, {accounted / base['cycle'].median:.2f} times the first variant's wall time: "
+        "a piece called alone pays the dispatch and the flattening of its arguments that the compiled loop does not, so "
+        "read the shares, not the sums. Calls per cycle: one tangent and one solve per Newton iteration, one residual per "
+        "iteration and per attempted step (more where the line search backtracks), the rest once per attempted step.",
+    ]
     return lines
 
 
@@ -201,7 +205,10 @@ def main(argv=None):
     ap.add_argument("--refinement", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="refinement 1, one repeat; prints, writes nothing")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.refinement, args.repeats, args.no_write = 1, 1, True
     import jaxcell  # noqa: F401  (float64)
 
     p = profile(args.refinement, args.repeats)

@@ -636,7 +636,10 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     parser = _Parser(prog="jaxcell", description="Differentiable cell mechanics in JAX (units: um, s, pN, Pa).")
+    parser.add_argument("--version", action="version", version=f"jaxcell {__version__}")
     sub = parser.add_subparsers(dest="command")
     demo = sub.add_parser("demo", help="compress a cell between two plates (the default job)")
     demo.add_argument("--G", type=_positive("G"), default=185.0, help="shear modulus, Pa (default 185)")
@@ -644,8 +647,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--gamma", type=float, default=31.0, help="cortical tension, pN/um (default 31)")
     demo.add_argument("--cell-radius", type=_positive("cell radius"), default=4.0, help="um (default 4)")
     demo.add_argument("--compression", type=_positive("compression"), default=0.25, help="final approach / diameter (default 0.25)")
-    demo.add_argument("--steps", type=int, default=10, help="load steps reported (default 10)")
-    demo.add_argument("--refinement", type=int, default=4, help="mesh refinement level >= 1 (default 4)")
+    demo.add_argument("--steps", type=_positive_int("steps"), default=10, help="load steps reported, >= 1 (default 10)")
+    demo.add_argument("--refinement", type=_positive_int("refinement"), default=4, help="mesh refinement level >= 1 (default 4)")
     demo.add_argument("--json", action="store_true", help="print one JSON object")
     demo.add_argument("--out", help="write the curve as CSV (atomically)")
     demo.set_defaults(func=_cmd_demo)

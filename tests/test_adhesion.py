@@ -56,6 +56,7 @@ def test_sphere_under_a_plane_is_pulled_by_the_hat_box_closed_form(gap):
     assert np.all(rates > 3.0), (errors, rates)
 
 
+@pytest.mark.slow
 def test_adhesive_tangent_is_the_derivative_of_its_residual():
     """With the surface inside the cohesive zone, the assembled tangent (edge Hessians by
     autodiff) equals the forward-mode derivative of the residual (relative 1e-10)."""
@@ -78,6 +79,7 @@ def test_bad_adhesion_is_named():
                             adhesion_range=0.0)
 
 
+@pytest.mark.slow
 def test_an_adhesive_probe_holds_the_cell_back_on_the_retract():
     """The ``adhesion`` extension of the indentation model: with W = 0 it is the base model
     (to 1e-10 of the peak); with W > 0 the probe is pulled in at first contact and held back

@@ -45,6 +45,7 @@ class _Interrupt(BaseException):
     """Stands for Ctrl-C (not an ``Exception``, so the diagnosis does not score it out)."""
 
 
+@pytest.mark.slow
 def test_an_interrupted_diagnosis_resumes_without_refitting_and_ends_as_an_uninterrupted_one(tmp_path, monkeypatch):
     """A refinement-1 diagnosis with the default (per-candidate) mesh correction and two
     candidates, stopped after its screens, then resumed from its checkpoint: the resumed run

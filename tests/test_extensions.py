@@ -165,6 +165,7 @@ def test_probe_compliance_indents_by_the_programmed_depth_minus_the_deflection_u
     assert np.max(np.abs(shifted - fitted)) < 1e-6 * np.max(fitted)
 
 
+@pytest.mark.slow
 def test_probe_compliance_derivatives_follow_the_coupled_root():
     """d(loss)/d(G, mu, c) at c = 2e-4 um/pN, through the compliant steps (each one Newton
     correction from the coupled root, so the implicit-function-theorem derivative), by forward
@@ -415,6 +416,7 @@ def test_settling_on_the_finer_mesh_never_scores_worse_than_its_start_and_approa
     assert kept is incumbent[0]
 
 
+@pytest.mark.slow
 def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
     """The default diagnosis path (mesh correction on, per candidate) on a tiny same-mesh
     problem with one candidate: it runs, reports a correction, keeps the base model for noisy
@@ -481,6 +483,7 @@ def test_a_screen_never_scores_worse_than_the_current_fit():
     assert screen.bic - bic(d.before) <= np.log(t.size) + t.size * np.log(incumbent / d.before.cost) + 1e-9
 
 
+@pytest.mark.slow
 def test_cli_diagnose_finds_a_hidden_baseline_and_prints_one_json_object(tmp_path, capsys):
     """``jaxcell diagnose FILE --json --report DIR --checkpoint FILE`` on a CSV with a hidden baseline drift
     (150 pN/s: 59 pN, 7% of the peak, by the end of the 0.39 s cycle) simulated on the fit's

@@ -6,6 +6,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxcell.materials import maxwell
 from jaxcell.problems.indentation import indent, indentation_problem, triangle_program, with_cell_radius
@@ -54,6 +55,7 @@ def test_grad_of_a_cycle_loss_matches_central_differences():
     assert np.all(np.abs(np.asarray(fwd) - fd) <= 1e-5 * np.abs(fd))
 
 
+@pytest.mark.slow
 def test_grad_wrt_solid_modulus_probe_radius_and_speed():
     """A standard solid (G1 parallel to a Maxwell branch) indented by a sphere: d(loss)/d(G1,
     sphere radius, indentation speed) by checkpointed reverse mode against central differences,

@@ -16,6 +16,7 @@ def test_every_notebook_is_run_by_the_tests():
     assert found == {"diagnosis.ipynb", "indentation_calibration.ipynb"} | EXPERIMENTS
 
 
-@pytest.mark.parametrize("name", ["diagnosis.ipynb", "indentation_calibration.ipynb"])
+# the diagnosis notebook runs a whole diagnosis: a long verification run (slow)
+@pytest.mark.parametrize("name", [pytest.param("diagnosis.ipynb", marks=pytest.mark.slow), "indentation_calibration.ipynb"])
 def test_notebook_runs(name, run_notebook):
     run_notebook(name)
