@@ -26,6 +26,33 @@ def _check_output(option: str, path) -> None:
             raise ParameterError(f"{option} needs matplotlib: pip install 'jaxcell[plot]'") from exc
 
 
+#: options that name a file a command writes; their folders are checked before anything is computed
+OUTPUT_FILES = ("out", "plot", "snapshots", "animate", "store", "checkpoint")
+
+
+def _check_outputs(args) -> None:
+    """Every output path of the command: its folder must exist (``--report``, a folder that is
+    created, needs its parent), so a long run never fails only at its end."""
+    from ._validate import ParameterError
+
+    for option in OUTPUT_FILES:
+        path = getattr(args, option, None)
+        if option in ("store", "checkpoint"):
+            if path:
+                folder = os.path.dirname(os.path.abspath(path))
+                if not os.path.isdir(folder):
+                    raise ParameterError(f"--{option} = {path!r}: folder {folder!r} does not exist")
+        else:
+            _check_output(f"--{option}", path)
+    report = getattr(args, "report", None)
+    if report:
+        parent = os.path.dirname(os.path.abspath(report))
+        if not os.path.isdir(parent):
+            raise ParameterError(f"--report = {report!r}: folder {parent!r} does not exist")
+        if os.path.exists(report) and not os.path.isdir(report):
+            raise ParameterError(f"--report = {report!r} is a file; it must be a folder")
+
+
 def _number(name, ok, bound):
     def parse(text):
         try:
@@ -92,9 +119,13 @@ def _cmd_demo(args) -> int:
         print(json.dumps({"problem": "plate_compression", "cell_radius_um": args.cell_radius, "G_Pa": args.G, "gamma_pN_per_um": args.gamma, **rows}))
     else:
         print(f"Cell R = {args.cell_radius} um, neo-Hookean G = {args.G} Pa, gamma = {args.gamma} pN/um, between plates")
-        print(f"{'approach (um)':>14} {'D/2R':>7} {'force (pN)':>12} {'Hertz (pN)':>12} {'dV/V':>10}")
+        print(f"{'approach (um)':>14} {'D/2R':>7} {'force (pN)':>12} {'Hertz (pN)':>12} {'force/Hertz':>12} {'dV/V':>10}")
         for a, f, h, v in zip(rows["approach_um"], rows["force_pN"], rows["hertz_pN"], rows["volume_change"]):
-            print(f"{a:14.4f} {a / (2 * args.cell_radius):7.3f} {f:12.3f} {h:12.3f} {v:10.2e}")
+            ratio = f / h if h > 0 else float("nan")
+            print(f"{a:14.4f} {a / (2 * args.cell_radius):7.3f} {f:12.3f} {h:12.3f} {ratio:12.3f} {v:10.2e}")
+        print("Hertz: the small-strain contact of an elastic sphere between two plates, with no cortical tension. The "
+              "simulated force is above it by design: the tension (gamma) stiffens the cell and the strain is large; "
+              "with --gamma 0 and D/2R below 0.006 they agree within 2% on a fine mesh.")
     return 0
 
 
@@ -373,10 +404,12 @@ def _cmd_fit(args) -> int:
     if prep is not None:
         out["preprocessing"] = {"baseline_slope_pN_per_um": prep.baseline_slope_pN_per_um, "baseline_offset_pN": prep.baseline_offset_pN,
                                 "noise_pN": prep.noise_pN, "contact_height_um": prep.contact_height_um}
-    if args.out and res.converged:
+    if args.out:  # written also when the fit did not converge: its converged column says so
         fitted = np.asarray(curve.force_pN) + res.residuals
-        lines = ["time_s,depth_um,force_pN,fitted_pN,residual_pN"] + [
-            f"{t:.8g},{d:.8g},{f:.8g},{g:.8g},{r:.8g}" for t, d, f, g, r in zip(curve.time_s, curve.depth_um, curve.force_pN, fitted, res.residuals)
+        flag = "true" if res.converged else "false"
+        lines = ["time_s,depth_um,force_pN,fitted_pN,residual_pN,converged"] + [
+            f"{t:.8g},{d:.8g},{f:.8g},{g:.8g},{r:.8g},{flag}"
+            for t, d, f, g, r in zip(curve.time_s, curve.depth_um, curve.force_pN, fitted, res.residuals)
         ]
         _write_atomic(args.out, "\n".join(lines) + "\n")
     if args.json:
@@ -390,6 +423,8 @@ def _cmd_fit(args) -> int:
             print(f"  {name:>12} = {res.values[name]:.6g}  (fixed)")
         if res.converged:
             print(f"  rmse {res.rmse:.4g} pN ({100 * out['rmse_relative']:.2f}% of the peak force)")
+            if res.message:  # e.g. a rank-deficient Jacobian or a parameter the data do not bound
+                print(f"  warning: {res.message}")
         else:
             print(f"  the fit did not converge: {res.message}")
     return 0 if res.converged else 1
@@ -776,6 +811,7 @@ def main(argv=None) -> int:
     except OSError:
         pass
     try:
+        _check_outputs(args)
         return args.func(args)
     except (ParameterError, MeshQualityError, SolverError, ValueError, OSError) as exc:
         lines = str(exc).strip().splitlines() or [type(exc).__name__]

@@ -25,3 +25,37 @@ def test_demo_refuses_a_count_below_one_in_one_line(option, value):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and option.lstrip("-") in lines[0] and ">= 1" in lines[0], run.stderr
     assert run.stdout == ""
+
+
+@pytest.mark.parametrize("command", [
+    ["indent", "--out", "{missing}/force.csv"],
+    ["aspirate", "--plot", "{missing}/aspiration.png"],
+    ["demo", "--out", "{missing}/demo.csv"],
+    ["sweep", "indentation", "--store", "{missing}/sweep.sqlite"],
+    ["diagnose", "data.csv", "--report", "{missing}/report"],
+])
+def test_an_output_in_a_missing_folder_is_refused_before_anything_is_computed(command, tmp_path, capsys, monkeypatch):
+    """The command's output paths are checked first: the command itself never runs, and the
+    error is one line naming the option and the missing folder (exit 2)."""
+    import jaxcell.cli as cli
+
+    missing = tmp_path / "no-such-folder"
+    argv = [a.format(missing=missing) for a in command]
+    args = cli.build_parser().parse_args(argv)
+
+    def ran(_):
+        raise AssertionError("the command ran before its outputs were checked")
+
+    monkeypatch.setattr(args, "func", ran)
+    monkeypatch.setattr(cli.build_parser().__class__, "parse_args", lambda self, a=None: args)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(missing) in err[0] and "does not exist" in err[0], err
+
+
+def test_demo_labels_its_hertz_column_as_a_reference_not_an_error(capsys):
+    """The demo's force runs above the small-strain Hertz column by design (tension, large
+    strain); the table carries their ratio and says why."""
+    assert main(["demo", "--steps", "2", "--refinement", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "force/Hertz" in out and "tension" in out and "large" in out

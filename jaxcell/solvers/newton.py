@@ -109,9 +109,11 @@ def newton_iterate(system, x0, load, solver: Newton):
         norm = jnp.sqrt(_merit(r_new))
         # At the round-off floor of stiff penalties the residual stalls slightly above tol
         # while the increments vanish: that is convergence too.
-        tiny_step = accepted & (system.max_displacement(alpha * dx) <= solver.step_tolerance)
+        tiny_step = system.max_displacement(alpha * dx) <= solver.step_tolerance
+        if reuse:
+            tiny_step = tiny_step & accepted  # a rejected kept-tangent step proves nothing
         done = (norm <= tol) | (tiny_step & (norm <= 100.0 * tol))
-        failed = (~accepted & fresh) | ~jnp.all(jnp.isfinite(dx)) & fresh
+        failed = fresh & (~accepted | ~jnp.all(jnp.isfinite(dx)))
         return x_new, r_new, k + 1, done, failed, values if reuse else kept, fresh_next
 
     norm0 = jnp.sqrt(_merit(r0))
