@@ -189,18 +189,22 @@ def test_a_bonded_probe_is_not_pulled_in_but_is_held_back_on_the_retract():
     contact the reversible adhesion pulls the probe in and the bonded one does not (nothing
     has touched yet); on the retract both hold it back, so the force at the end is tensile.
     The bonded run reports the probe's force as the substrate's, which equals the probe's own
-    in the reversible run to 1e-9 of the peak (no inertia)."""
+    in the reversible run (no inertia) up to the sum of the residual's entries that Newton
+    leaves, at most sqrt(n) times its tolerance on the residual norm."""
     from jaxcell.problems.indentation import indent, indentation_problem, triangle_program
 
     t = np.linspace(0.0, 2.0 / 5.1, 11)
-    runs = {}
+    runs, setups = {}, {}
     for bonds in (False, True):
-        setup = indentation_problem(maxwell(185.0, 31.0, scheme="exponential"), tension=31.0, refinement=2, contact_points=8,
-                                    contact_smoothing=0.005, adhesion=5.0, adhesion_bonds=bonds)
-        runs[bonds] = indent(setup, triangle_program(1.0, 5.1), t, max_depth_step=0.05)
+        setups[bonds] = indentation_problem(maxwell(185.0, 31.0, scheme="exponential"), tension=31.0, refinement=2,
+                                            contact_points=8, contact_smoothing=0.005, adhesion=5.0, adhesion_bonds=bonds)
+        runs[bonds] = indent(setups[bonds], triangle_program(1.0, 5.1), t, max_depth_step=0.05)
     free, bonded = (np.asarray(runs[b].force_pN) for b in (False, True))
     peak = np.max(free)
     assert int(runs[True].result) == 0 and int(runs[False].result) == 0
-    assert np.max(np.abs(free - np.asarray(runs[False].substrate_force_pN))) < 1e-9 * peak
+    problem = setups[False].problem
+    newton_bound = np.sqrt(problem.n_dofs) * float(problem.residual_tolerance())
+    assert newton_bound < 1e-7 * peak  # the bound is itself tight
+    assert np.max(np.abs(free - np.asarray(runs[False].substrate_force_pN))) < newton_bound
     assert free[0] < -0.005 * peak and abs(bonded[0]) < 1e-9 * peak
     assert bonded[-1] < -0.05 * peak and free[-1] < -0.05 * peak

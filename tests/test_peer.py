@@ -52,8 +52,10 @@ def test_viscoelastic_relaxation_forces_match_the_skfem_peer():
     dt = 0.125
     ts = dt * np.arange(1, 9)  # 4 ramp steps to D = 1.6 um, 4 hold steps
     program = LoadProgram.ramp_hold(1.0, 0.5)
+    # the peer starts each step's Newton solve from the last state, so this run does too (no
+    # predictor): the iteration counts then compare like with like
     sol = solve_transient(problem, jnp.asarray(ts), load=program, dt0=dt,
-                          controller=StepController(adaptive=False, dt_max=dt), adjoint="forward")
+                          controller=StepController(adaptive=False, dt_max=dt), adjoint="forward", predictor=False)
     force = np.asarray(jax.vmap(lambda x, l: problem.contact_forces(x, l)[1])(sol.x, program(jnp.asarray(ts))))
 
     peer = peer_from_jaxcell(problem, radius=4.0, max_approach=1.6)
