@@ -10,8 +10,8 @@ from ._atomic import atomic_path
 from ._atomic import write_text_atomic as _write_atomic
 
 
-def _check_output(option: str, path) -> None:
-    """An output file's folder must exist, and figures need matplotlib."""
+def _check_output(option: str, path, figure: bool = False) -> None:
+    """An output path's folder must exist, and a ``figure`` needs matplotlib."""
     from ._validate import ParameterError
 
     if not path:
@@ -19,38 +19,27 @@ def _check_output(option: str, path) -> None:
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ParameterError(f"{option} = {path!r}: folder {folder!r} does not exist")
-    if option != "--out":
+    if figure:
         try:
             import matplotlib  # noqa: F401
         except ImportError as exc:
             raise ParameterError(f"{option} needs matplotlib: pip install 'jaxcell[plot]'") from exc
 
 
-#: options that name a file a command writes; their folders are checked before anything is computed
-OUTPUT_FILES = ("out", "plot", "snapshots", "animate", "store", "checkpoint")
+#: options that name what a command writes, and whether it is a figure; checked before anything is computed
+OUTPUTS = {"out": False, "store": False, "checkpoint": False, "report": False, "plot": True, "snapshots": True, "animate": True}
 
 
 def _check_outputs(args) -> None:
-    """Every output path of the command: its folder must exist (``--report``, a folder that is
-    created, needs its parent), so a long run never fails only at its end."""
+    """Every output path of the command (``--report``, a folder that is created, needs its
+    parent), so a long run never fails only at its end."""
     from ._validate import ParameterError
 
-    for option in OUTPUT_FILES:
-        path = getattr(args, option, None)
-        if option in ("store", "checkpoint"):
-            if path:
-                folder = os.path.dirname(os.path.abspath(path))
-                if not os.path.isdir(folder):
-                    raise ParameterError(f"--{option} = {path!r}: folder {folder!r} does not exist")
-        else:
-            _check_output(f"--{option}", path)
+    for option, figure in OUTPUTS.items():
+        _check_output(f"--{option}", getattr(args, option, None), figure)
     report = getattr(args, "report", None)
-    if report:
-        parent = os.path.dirname(os.path.abspath(report))
-        if not os.path.isdir(parent):
-            raise ParameterError(f"--report = {report!r}: folder {parent!r} does not exist")
-        if os.path.exists(report) and not os.path.isdir(report):
-            raise ParameterError(f"--report = {report!r} is a file; it must be a folder")
+    if report and os.path.exists(report) and not os.path.isdir(report):
+        raise ParameterError(f"--report = {report!r} is a file; it must be a folder")
 
 
 def _number(name, ok, bound):
@@ -555,8 +544,6 @@ def _cmd_transit(args) -> int:
     capillary = args.capillary_radius if args.capillary_radius is not None else 1.5 * args.cell_radius
     from ._progress import progress_bar
 
-    for option in ("out", "plot", "snapshots", "animate"):  # fail now, not after the whole transit
-        _check_output(f"--{option}", getattr(args, option))
     bar = progress_bar(unit="step", desc="transit") if args.march == "host" else None
     try:
         res = transit(material, tension=args.gamma, pressure_drop=args.dp, capillary_radius=capillary, min_radius=args.rmin,
