@@ -103,6 +103,7 @@ def _entry(fraction, delta):
     return r
 
 
+@pytest.mark.slow
 def test_a_newtonian_drop_held_at_the_entrance_takes_the_laplace_shape_as_the_film_thins():
     """A Newtonian drop (radius 1, 1 Pa s, tension 1 pN/um) driven by plasma flow towards a tube
     of half its radius at 0.85 of the Young-Laplace threshold settles with its front short of

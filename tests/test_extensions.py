@@ -445,6 +445,7 @@ def test_a_diagnosis_with_the_mesh_correction_runs_end_to_end():
         assert fitted.rmse == pytest.approx(float(np.sqrt(np.mean(fine ** 2))), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_a_screen_never_scores_worse_than_the_current_fit():
     """A screen starts at the extension's start value (here G_inf 0.1 G), which for data with no
     spring fits worse than the current model. With no steps taken (``screen_steps=0``) the

@@ -221,6 +221,7 @@ def test_vmapped_chunks_are_sharded_over_several_local_devices(tmp_path):
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
 
 
+@pytest.mark.slow
 def test_vmapped_and_looped_transit_sweeps_give_the_same_numbers(tmp_path):
     """Transits (G*, R*, a* varied; refinement 1, a cell of radius 1) as one vmapped march per
     chunk of two, against the host march one case at a time: where the two take the same steps,

@@ -92,6 +92,7 @@ def test_a_cell_wider_than_the_throat_squeezes_through_in_contact():
     assert chain_volume == pytest.approx(r.volumes[-1], rel=0.05)
 
 
+@pytest.mark.slow
 def test_the_thesis_tension_law_holds_back_a_cell_drawn_into_the_throat():
     """The cell of the contact test with the tension as a constant second Piola-Kirchhoff
     stress (``tension_law="initial_stress"``, the thesis's shell). Drawn out along the axis in
@@ -113,6 +114,7 @@ def test_the_thesis_tension_law_holds_back_a_cell_drawn_into_the_throat():
     assert host.min_gap_um > -0.05e-3
 
 
+@pytest.mark.slow
 def test_beyond_the_thesis_a_cell_passes_a_throat_of_half_its_radius():
     """R* = 0.5, below the thesis's 0.625: a Maxwell cell (100 Pa, 10 Pa s, tension 1 pN/um,
     radius 1) through a throat of radius 0.5 (a* 2, capillary 1.5, a 0.05 um film) at twice
@@ -131,6 +133,7 @@ def test_beyond_the_thesis_a_cell_passes_a_throat_of_half_its_radius():
     assert r.min_gap_um > -0.1 * 0.05
 
 
+@pytest.mark.slow
 def test_the_plasma_viscosity_hardly_changes_a_squeeze_limited_transit():
     """Thesis Appendix C: while the cell squeezes through, the plasma's shear in the film is
     negligible, so a ten times less viscous plasma gives nearly the same transit time (here the
@@ -255,6 +258,7 @@ print("ok")
 """
 
 
+@pytest.mark.slow
 def test_a_batch_of_transits_is_sharded_over_several_local_devices():
     """Two transits on two (forced) host devices: the march's record lies on both, and the
     transit times are the host march's to 1e-9 relative."""
