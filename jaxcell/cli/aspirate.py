@@ -21,12 +21,6 @@ def add_parser(subparsers):
     return p
 
 
-def laplace_threshold(gamma, pipette_radius, cell_radius):
-    """The suction (Pa) below which a cell of cortical tension ``gamma`` (pN/um) does not enter
-    the pipette: the law of Laplace, 2 gamma (1/R_p - 1/R_c) (thesis Eq. 2.1)."""
-    return 2.0 * gamma * (1.0 / pipette_radius - 1.0 / cell_radius)
-
-
 def late_rate(t, length):
     """The least-squares slope of L(t) over the second half of the run (um/s); nan with fewer
     than two outputs there."""
@@ -40,6 +34,7 @@ def late_rate(t, length):
 def run(args) -> int:
     import numpy as np
 
+    from ..flow.entry import laplace_threshold
     from ..problems.aspiration import aspirate, aspiration_problem
     from ..problems.transient import StepController
 

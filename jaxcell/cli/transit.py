@@ -49,7 +49,9 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    dp_crit = 2.0 * args.gamma * (1.0 / args.rmin - 1.0 / args.cell_radius)  # the law of Laplace at the throat
+    from ..flow.entry import laplace_threshold
+
+    dp_crit = laplace_threshold(args.gamma, args.rmin, args.cell_radius)
     dp_eff = args.dp - dp_crit
     prov = provenance(args)
     if args.out:

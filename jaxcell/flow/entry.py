@@ -197,6 +197,14 @@ def _path_maximum(pressure, lo):
     return max((pressure(z)[0], z) for z in (best.x, 0.0))
 
 
+def laplace_threshold(tension: float, narrow_radius: float, cell_radius: float) -> float:
+    """Thesis Eq. 2.1: the pressure drop (Pa) below which a cell of cortical ``tension``
+    (pN/um) and radius ``cell_radius`` (um) does not enter a pipette or a throat of radius
+    ``narrow_radius`` (um), 2 gamma (1/R_narrow - 1/R_cell), with the rear kept at the cell's
+    radius (``laplace_entry_threshold`` corrects it for the volume)."""
+    return 2.0 * tension * (1.0 / narrow_radius - 1.0 / cell_radius)
+
+
 def laplace_entry_threshold(*, tension: float, cell_radius: float, tube_radius: float, entrance_radius: float,
                             capillary_radius: float) -> dict:
     """The smallest pressure drop (Pa) that pushes a drop of constant ``tension`` (pN/um) and
@@ -212,7 +220,7 @@ def laplace_entry_threshold(*, tension: float, cell_radius: float, tube_radius: 
     dp, z = _path_maximum(pressure, lo)
     _, rf, rho, _ = pressure(z)
     return dict(threshold_Pa=float(dp), rear_radius_um=float(rho), front_radius_um=float(rf), front_contact_z_um=float(z),
-                eq_2_1_Pa=float(2.0 * float(tension) * (1.0 / float(tube_radius) - 1.0 / float(cell_radius))))
+                eq_2_1_Pa=float(laplace_threshold(float(tension), float(tube_radius), float(cell_radius))))
 
 
 def laplace_entry_equilibrium(*, pressure_drop: float, tension: float, cell_radius: float, tube_radius: float,

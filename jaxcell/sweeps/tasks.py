@@ -204,7 +204,9 @@ class TransitSweep(AbstractBatchedTask):
         """The per-case arguments of ``transit`` for a completed case."""
         Rc = self.cell_radius
         rmin = full["R_star"] * Rc
-        dp_crit = 2.0 * self.tension * (1.0 / rmin - 1.0 / Rc)
+        from ..flow.entry import laplace_threshold
+
+        dp_crit = laplace_threshold(self.tension, rmin, Rc)
         return dict(material=maxwell(full["G_star"] * self.dp_eff, self.mu), tension=self.tension,
                     pressure_drop=self.dp_eff + dp_crit, min_radius=rmin, curvature_radius=full["a_star"] * Rc,
                     delta=self.delta, viscosity=self.plasma_viscosity)
