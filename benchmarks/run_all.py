@@ -26,7 +26,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _common  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SCRIPTS = ("profile_cycle", "bench_tangent", "bench_newton", "bench_fit", "bench_compliance", "bench_transit", "bench_sweep", "bench_scaling", "bench_peer", "bench_diagnose", "bench_propose")
+SCRIPTS = ("profile_cycle", "profile_compile", "bench_tangent", "bench_newton", "bench_fit", "bench_compliance", "bench_transit", "bench_sweep", "bench_scaling", "bench_peer", "bench_diagnose", "bench_propose")
 SUMMARY = "summary"
 
 
