@@ -31,6 +31,7 @@ by it (``propose_protocol``).
 import dataclasses
 import math
 
+import jax
 import numpy as np
 
 from jaxcell import ParameterError
@@ -144,6 +145,38 @@ def default_protocols(curve, *, depth_factors=(1.5, 2.0), speed_factors=(0.25, 4
             out.append(Protocol("hold", f"the cycle with the depth held at {_num(depth)} um for {_num(hold)} s more after the "
                                         "approach (constant height)", t, d))
     return tuple(out)
+
+
+def simulate_protocol(model: IndentationModel, values: dict, protocol, *, noise: float = 0.0, seed: int = 0) -> ForceCurve:
+    """The force curve that ``protocol`` (a ``Protocol`` or a ``ForceCurve``: its times, s, and
+    depths, um) gives under ``model`` (an ``IndentationModel`` with the extensions, and the
+    compliant probe, that ``values`` set) at the parameters ``values`` (the model's defaults
+    fill in the others; a rival's ``fit.values`` on the diagnosis's ``superset_model``), plus
+    Gaussian noise of standard deviation ``noise`` (pN) drawn by
+    ``numpy.random.default_rng(seed)``: forces = simulated + noise x standard_normal(points).
+    The simulation is compiled for the program (``jax.jit``); one that fails raises a
+    ``ParameterError``."""
+    if not isinstance(model, IndentationModel):
+        raise ParameterError(f"model = {type(model).__name__}; expected a fitting.model.IndentationModel")
+    if isinstance(protocol, Protocol):
+        curve, name = protocol.curve(), protocol.name
+    elif isinstance(protocol, ForceCurve):
+        curve, name = ForceCurve(protocol.time_s, protocol.depth_um, np.zeros_like(protocol.time_s), dict(protocol.meta)), "the curve"
+    else:
+        raise ParameterError(f"protocol = {type(protocol).__name__}; expected a fitting.propose.Protocol or a ForceCurve")
+    if not (isinstance(noise, (int, float, np.integer, np.floating)) and np.isfinite(noise) and noise >= 0):
+        raise ParameterError(f"noise = {noise!r}; expected a noise level >= 0 pN")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ParameterError(f"seed = {seed!r}; expected an integer >= 0")
+    values = dict(values)
+    simulate = model.simulator(curve, values)  # refuses parameters the model lacks (ParameterError)
+    force, why = run_compiled(lambda: np.asarray(jax.jit(simulate)(values), dtype=float))
+    if why or not np.all(np.isfinite(force)):
+        raise ParameterError(f"simulate_protocol: the simulation of {name} fails at the given values ({why or 'non-finite forces'})")
+    if noise > 0:
+        force = force + float(noise) * np.random.default_rng(int(seed)).standard_normal(force.size)
+    meta = {**curve.meta, "source": f"simulated {name}" + (f", noise {_num(noise)} pN (seed {int(seed)})" if noise > 0 else "")}
+    return ForceCurve(curve.time_s, curve.depth_um, force, meta)
 
 
 def _speed(curve) -> float:

@@ -13,7 +13,7 @@ from fitting import ForceCurve
 from fitting.diagnose import Ambiguity, Candidate, Diagnosis, _statement
 from fitting.fit import CompiledResiduals, fit_least_squares
 from fitting.propose import (
-    Protocol, Proposal, default_protocols, misfit, propose_protocol, rank_protocols, retimed, with_hold,
+    Protocol, Proposal, default_protocols, misfit, propose_protocol, rank_protocols, retimed, simulate_protocol, with_hold,
 )
 from fitting.residuals import summarise
 
@@ -176,6 +176,40 @@ def test_the_default_library_deeper_slower_faster_and_a_hold():
         retimed(curve, speed_factor=-1)
     with pytest.raises(ParameterError, match="hold_factor"):
         default_protocols(curve, hold_factor=0.0)
+
+
+def test_a_simulated_protocol_is_the_fitted_forces_plus_the_seeded_noise():
+    """``simulate_protocol`` at refinement 1 on a 0.3 um cycle of 5 points: without noise, the
+    forces the diagnosis fits (``CompiledResiduals`` of ``model.residuals`` against zero forces,
+    to 1e-9 relative); with noise sigma and a seed, those plus sigma x the seed's standard
+    normal draws (to 1e-9 pN); the instrument's terms add in closed form (a force offset of
+    12 pN and a drag of 30 pN s/um x the program's speed, to 1e-8 pN)."""
+    from fitting.model import IndentationModel
+
+    model = IndentationModel(refinement=1, max_depth_step=0.1)
+    t = np.linspace(0.0, 0.12, 5)
+    depth = 0.3 - np.abs(0.3 - 5.0 * t)
+    protocol = Protocol("shallow", "a 0.3 um cycle", t, depth)
+    values = {"G": 185.0, "mu": 31.0}
+    clean = simulate_protocol(model, values, protocol)
+    assert np.array_equal(clean.time_s, t) and np.array_equal(clean.depth_um, depth)
+    fitted = CompiledResiduals(model.residuals(protocol.curve(), values), {**model.defaults(), **values})
+    expected = np.asarray(fitted({**model.defaults(), **values}))
+    assert np.max(expected) > 10.0 and np.allclose(clean.force_pN, expected, rtol=1e-9, atol=0.0)
+    noisy = simulate_protocol(model, values, protocol, noise=2.0, seed=7)
+    assert np.allclose(noisy.force_pN - clean.force_pN, 2.0 * np.random.default_rng(7).standard_normal(5), rtol=0.0, atol=1e-9)
+    assert "seed 7" in noisy.meta["source"]
+    shifted = simulate_protocol(model, {**values, "force_offset": 12.0, "drag": 30.0}, clean)
+    speed = np.gradient(depth, t)
+    assert np.allclose(shifted.force_pN, clean.force_pN + 12.0 + 30.0 * speed, rtol=0.0, atol=1e-8)
+    with pytest.raises(ParameterError, match=r"noise = -1.0; expected a noise level >= 0 pN"):
+        simulate_protocol(model, values, protocol, noise=-1.0)
+    with pytest.raises(ParameterError, match="seed = 1.5"):
+        simulate_protocol(model, values, protocol, seed=1.5)
+    with pytest.raises(ParameterError, match="probe_compliance needs IndentationModel"):
+        simulate_protocol(model, {**values, "probe_compliance": 1e-4}, protocol)
+    with pytest.raises(ParameterError, match="expected a fitting.propose.Protocol or a ForceCurve"):
+        simulate_protocol(model, values, np.arange(3.0))
 
 
 def test_bad_inputs_are_refused():
