@@ -51,7 +51,7 @@ from jaxcell.atomic import write_text_atomic  # noqa: E402
 from jaxcell.cli.output import git_revision  # noqa: E402
 
 OUT = os.path.join(HERE, "results", "separating_experiment.json")
-DEPTH, SPEED, POINTS, NOISE, SEED = 1.0, 5.1, 25, 0.01, 3
+DEPTH, SPEED, POINTS, NOISE, SEED = 1.0, 5.1, 37, 0.01, 3
 CELL = {"G": 185.0, "mu": 31.0}
 START = {"G": 150.0, "mu": 40.0}
 AREA_MODULUS = 500.0
@@ -188,7 +188,7 @@ def main(argv=None):
     parser.add_argument("cases", nargs="*", help=f"which cases: {', '.join(CASES)} (default: all; --quick: the first)")
     parser.add_argument("--quick", action="store_true", help="the first case, one round, to a temporary folder")
     parser.add_argument("--refinement", type=int, default=1, help="the mesh of the data and the fits (default 1)")
-    parser.add_argument("--max-steps", type=int, default=40, help="Levenberg-Marquardt steps of a full fit (default 40)")
+    parser.add_argument("--max-steps", type=int, default=100, help="Levenberg-Marquardt steps of a full fit (default 100)")
     parser.add_argument("--max-effects", type=int, default=2, help="rounds of the diagnosis (default 2)")
     parser.add_argument("--out", default=None, help=f"results JSON (default {os.path.relpath(OUT)}; --quick: a temporary folder)")
     args = parser.parse_args(argv)
