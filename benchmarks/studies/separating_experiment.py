@@ -65,7 +65,7 @@ CASES = {
                                   candidates=("second_relaxation_mode", "area_dilation_tension")),
 }
 EFFECT = {"probe_compliance": ("probe_compliance",), "contact_offset": ("contact_offset",),
-          "second_relaxation_mode": ("G_2", "mu_2"), "area_dilation_tension": ("area_modulus",)}
+          "second_relaxation_mode": ("G_2", "mu_2"), "area_dilation_tension": ("area_modulus",), "long_term_modulus": ("G_inf",)}
 
 
 def measured_program():
