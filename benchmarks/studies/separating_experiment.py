@@ -114,8 +114,9 @@ def summary(diagnosis, true: str, rivals) -> dict:
             "gap_to_true": gaps, "after": {k: diagnosis.after.values[k] for k in ("G", "mu")}}
 
 
-def run_case(case: str, *, refinement: int, max_effects: int, max_steps: int, say) -> dict:
-    spec = CASES[case]
+def run_case(case: str, *, refinement: int, max_effects: int, max_steps: int, say, truth=None) -> dict:
+    spec = dict(CASES[case])
+    spec["truth"] = {**spec["truth"], **(truth or {})}
     timings = {}
     t0 = time.perf_counter()
 
@@ -159,7 +160,7 @@ def run_case(case: str, *, refinement: int, max_effects: int, max_steps: int, sa
     best = proposal.best
     chosen = [best] + [s for s in proposal.ranked if s.protocol.name == "repeat" and s is not best]
     record["follow_up"] = []
-    for i, score in enumerate(chosen):
+    for score in chosen:
         name = score.protocol.name
         new = stage(f"simulate {name}", lambda: simulate_protocol(truth_model, truth, score.protocol, noise=sigma, seed=SEED + 1))
         joint = stage(f"joint diagnosis with {name}", lambda: diagnosis_of([measured, new]))
@@ -190,6 +191,8 @@ def main(argv=None):
     parser.add_argument("--refinement", type=int, default=1, help="the mesh of the data and the fits (default 1)")
     parser.add_argument("--max-steps", type=int, default=100, help="Levenberg-Marquardt steps of a full fit (default 100)")
     parser.add_argument("--max-effects", type=int, default=2, help="rounds of the diagnosis (default 2)")
+    parser.add_argument("--area-modulus", type=float, default=AREA_MODULUS,
+                        help=f"the hidden K_A of area_dilation_tension (pN/um, default {AREA_MODULUS:g}; another is kept as its own record)")
     parser.add_argument("--out", default=None, help=f"results JSON (default {os.path.relpath(OUT)}; --quick: a temporary folder)")
     args = parser.parse_args(argv)
     unknown = [c for c in args.cases if c not in CASES]
@@ -201,11 +204,13 @@ def main(argv=None):
     enable_compilation_cache()
     say = lambda s: print(s, flush=True)  # noqa: E731
     for case in cases:
-        record = run_case(case, refinement=args.refinement, max_effects=max_effects, max_steps=args.max_steps, say=say)
+        other = case == "area_dilation_tension" and args.area_modulus != AREA_MODULUS
+        record = run_case(case, refinement=args.refinement, max_effects=max_effects, max_steps=args.max_steps, say=say,
+                          truth={"area_modulus": args.area_modulus} if other else None)
         record["provenance"] = {"command": " ".join(["python benchmarks/studies/separating_experiment.py"] + list(sys.argv[1:] if argv is None else argv)),
                                 "git_revision": git_revision(HERE), "machine": _common.machine_info(), "quick": bool(args.quick)}
         results = _load(out)  # reread: cases run side by side are all kept
-        results[case] = record
+        results[f"{case}_area_modulus_{args.area_modulus:g}" if other else case] = record
         os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
         write_text_atomic(out, json.dumps(results, indent=1) + "\n")
         say(f"{case}: written to {out}")
