@@ -8,7 +8,9 @@ Cases (``CASES``): ``probe_compliance`` (a hidden probe compliance of 5e-4 um/pN
 contact offset and a probe compliance) and ``area_dilation_tension`` (a hidden tension rising
 with the area dilation, K_A ``AREA_MODULUS``; rivals a second relaxation mode and the area
 tension). The measured curve: the thesis flat punch indented ``DEPTH`` um at ``SPEED`` um/s
-and retracted, ``POINTS`` points (the finite-element case of tests/test_propose.py), simulated
+and retracted, ``POINTS`` points (the finite-element case of tests/test_propose.py; for the
+area tension the cycle of benchmarks/studies/diagnosis.py, 1.5 um with a hold of 0.6 s, 36
+points, on which the diagnosis study took the tension for a second mode), simulated
 on the fit mesh (refinement ``--refinement``, 1 by default, probe steps of 0.1 um) under the
 true model at G 185 Pa, mu 31 Pa s, plus Gaussian noise of 1% of the noise-free peak force
 (seed ``SEED``). The data are on the fit mesh, so the diagnosis runs without a mesh
@@ -62,16 +64,20 @@ CASES = {
     "probe_compliance": dict(extension=None, compliant=True, truth={"probe_compliance": 5e-4},
                              candidates=("contact_offset", "probe_compliance")),
     "area_dilation_tension": dict(extension="area_dilation", compliant=False, truth={"area_modulus": AREA_MODULUS},
-                                  candidates=("second_relaxation_mode", "area_dilation_tension")),
+                                  candidates=("second_relaxation_mode", "area_dilation_tension"), program=(1.5, 0.6, 36)),
 }
 EFFECT = {"probe_compliance": ("probe_compliance",), "contact_offset": ("contact_offset",),
           "second_relaxation_mode": ("G_2", "mu_2"), "area_dilation_tension": ("area_modulus",), "long_term_modulus": ("G_inf",)}
 
 
-def measured_program():
-    """The measured cycle: (times s, depths um)."""
-    t = np.linspace(0.0, 2.0 * DEPTH / SPEED, POINTS)
-    return t, DEPTH - np.abs(DEPTH - SPEED * t)
+def measured_program(depth: float = DEPTH, hold: float = 0.0, points: int = POINTS):
+    """The measured cycle: (times s, depths um) of ``points`` points, to ``depth`` um at
+    ``SPEED`` and back, held there for ``hold`` s."""
+    ramp = depth / SPEED
+    t = np.linspace(0.0, 2.0 * ramp + hold, points)
+    if hold == 0.0:
+        return t, depth - np.abs(depth - SPEED * t)
+    return t, np.clip(np.minimum(SPEED * t, depth - SPEED * (t - ramp - hold)), 0.0, depth)
 
 
 def true_model(case: str, refinement: int) -> IndentationModel:
@@ -129,11 +135,12 @@ def run_case(case: str, *, refinement: int, max_effects: int, max_steps: int, sa
 
     truth_model = true_model(case, refinement)
     truth = {**truth_model.defaults(), **CELL, **spec["truth"]}
-    t, d = measured_program()
-    measured_protocol = Protocol("repeat", f"the measured cycle again ({_common.fmt_seconds(t[-1])}, {POINTS} points)", t, d)
+    depth, hold, points = spec.get("program", (DEPTH, 0.0, POINTS))
+    t, d = measured_program(depth, hold, points)
+    measured_protocol = Protocol("repeat", f"the measured cycle again ({_common.fmt_seconds(t[-1])}, {points} points)", t, d)
     clean = stage("simulate the measured curve", lambda: simulate_protocol(truth_model, truth, measured_protocol))
     sigma = NOISE * float(np.max(clean.force_pN))
-    measured = ForceCurve(t, d, clean.force_pN + sigma * np.random.default_rng(SEED).standard_normal(POINTS), {"probe": "flat"})
+    measured = ForceCurve(t, d, clean.force_pN + sigma * np.random.default_rng(SEED).standard_normal(points), {"probe": "flat"})
     model = IndentationModel(refinement=refinement, max_depth_step=0.1)
     candidates = list(spec["candidates"])
     progress = lambda s: say(f"  [{time.perf_counter() - t0:5.0f} s] {s}")  # noqa: E731
@@ -145,7 +152,7 @@ def run_case(case: str, *, refinement: int, max_effects: int, max_steps: int, sa
     one = stage("one-cycle diagnosis", lambda: diagnosis_of([measured]))
     record = {"case": case, "truth": spec["truth"], "cell": CELL, "candidates": candidates, "noise_pN": sigma, "seed": SEED,
               "refinement": refinement, "max_effects": max_effects, "max_steps": max_steps,
-              "measured": {"depth_um": DEPTH, "speed_um_per_s": SPEED, "points": POINTS}, "one_cycle": summary(one, case, candidates)}
+              "measured": {"depth_um": depth, "speed_um_per_s": SPEED, "hold_s": hold, "points": points}, "one_cycle": summary(one, case, candidates)}
     if not one.ambiguous:
         record["note"] = "the one-cycle diagnosis reports no ambiguity: there is nothing to separate"
         record["timings_s"] = timings
