@@ -26,6 +26,10 @@ model it is first order in the change of B's parameters. A protocol's separation
 smaller of the two directions, min(S(A->B), S(B->A)) (over every ordered pair, for more than
 two rivals): the separation it guarantees whichever rival is true. The protocols are ranked
 by it (``propose_protocol``).
+
+``simulate_protocol`` gives a protocol's curve under a model (a rival's fitted values, or
+the true model of a synthetic study) with seeded noise: the new data of the proposed
+measurement, to diagnose jointly with the measured curves (``fitting.diagnose.diagnose``).
 """
 
 import dataclasses
