@@ -238,7 +238,7 @@ class Diagnosis:
     rounds: tuple  # per round: (summary of the residual, tuple of Candidates)
     statement: str
     mesh_correction: np.ndarray | None = None  # finer minus fit mesh (scaled residual units) at the base fit
-    tensile_force_pN: float = 0.0  # the most tensile measured force (pN, <= 0), beyond three noise levels; 0 if none
+    tensile_force_pN: float = 0.0  # the most tensile measured force (pN, <= 0), beyond what the noise reaches; 0 if none
     ambiguous: tuple = ()  # the Ambiguity of each round whose best candidate had rivals (``rivals``)
 
     def round_bic(self, index: int) -> float:
@@ -854,7 +854,13 @@ def _transient(exc: BaseException) -> bool:
     return isinstance(exc, MemoryError) or "RESOURCE_EXHAUSTED" in str(exc)
 
 
-def _tensile_force(curves, noise: float) -> float:
-    """The most negative measured force (pN) if it lies beyond three ``noise`` levels, else 0."""
+def _tensile_force(curves, noise: float, false_alarm: float = 0.01) -> float:
+    """The most negative measured force (pN) if noise alone would reach it with probability
+    below ``false_alarm``, else 0: beyond z ``noise`` levels, z the standard normal quantile of
+    1 - false_alarm / n over the curves' n points (at least 3; 3.1 at 11 points, 3.5 at 36,
+    4.4 at 2000). A fixed 3 levels flags one curve in 20 of 36 points of pure noise."""
+    from scipy.special import ndtri
+
+    n = sum(len(c.force_pN) for c in curves)
     low = min(float(np.min(c.force_pN)) for c in curves)
-    return low if low < -3.0 * noise else 0.0
+    return low if low < -max(3.0, float(ndtri(1.0 - false_alarm / n))) * noise else 0.0

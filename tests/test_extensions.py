@@ -581,8 +581,10 @@ def test_the_rule_tries_every_candidate_that_passes_the_bic_best_first():
 
 
 def test_tensile_forces_beyond_the_noise_are_reported():
-    """A frictionless contact cannot pull: measured forces below -3 noise levels are reported
-    (the most negative one), smaller dips are noise."""
+    """A frictionless contact cannot pull: a measured force below what the noise reaches over
+    the curve's points (1% false alarms: 3.12 noise levels at 11 points) is reported (the
+    most negative one), smaller dips are noise; 2000 points of pure noise (seed 0, down to
+    -3.9 levels, past a fixed 3) report nothing."""
     from fitting import ForceCurve
     from fitting.diagnose import DEFAULT_CANDIDATES, _tensile_force
 
@@ -590,4 +592,7 @@ def test_tensile_forces_beyond_the_noise_are_reported():
     pulled = ForceCurve(t, 1.0 - np.abs(2.0 * t - 1.0), np.r_[np.linspace(0.0, 500.0, 6), [300.0, 100.0, 0.0, -50.0, -20.0]])
     assert _tensile_force([pulled], 5.0) == -50.0
     assert _tensile_force([pulled], 20.0) == 0.0
+    assert _tensile_force([pulled], 15.9) == -50.0 and _tensile_force([pulled], 16.1) == 0.0  # 50 / 3.12 = 16.0
+    noise = np.random.default_rng(0).standard_normal(2000)
+    assert np.min(noise) < -3.0 and _tensile_force([ForceCurve(np.arange(2000.0), np.zeros(2000), noise)], 1.0) == 0.0
     assert {"adhesion", "bonded_adhesion"}.isdisjoint(DEFAULT_CANDIDATES) and len(DEFAULT_CANDIDATES) == 10
