@@ -46,7 +46,8 @@ class FitOptions:
     and ``start`` values (dicts), the cell radius (um; default the data's, else 4), the probe
     (``probe`` shape and ``probe_radius`` / ``corner_radius`` um / ``half_angle`` degrees; an
     instrument file's recorded probe where not given), the preprocessing of instrument files
-    (``segment``, ``curve``: one index or None for every curve, ``contact_method``,
+    (``segment``: approach, cycle, hold or all, see ``fitting.data.preprocess_curve``;
+    ``curve``: one index or None for every curve, ``contact_method``,
     ``baseline_fraction``, ``tilt``; ``spring_constant`` N/m, ``sensitivity`` nm/V, ``speed``
     um/s for what a file does not record), the resampling (``points``), the mesh and time steps
     (``refinement``, ``max_depth_step`` um, ``edge_size`` um, ``layer_thickness`` um), the
@@ -165,10 +166,14 @@ def interval_noise(choice: str, prep, *, check_only=False):
 def setup(options: FitOptions, curve: ForceCurve, *, instrument=None):
     """(model, starting values, free names, probe settings) of a fit of ``curve`` from the
     ``options`` and the curve's metadata (cell radius, probe). ``instrument``: the name of an
-    instrument file, whose probe must come from the file or the options (never a default)."""
+    instrument file, whose probe must come from the file or the options (never a default).
+    A curve with a force-controlled hold (``fitting.model.force_controlled``) is simulated as
+    the instrument ran it: the model is driven by the piezo travel (``drive="piezo"``) with
+    ``probe_compliance`` = 1/k from the curve's spring constant (fixed, unless the options fix,
+    start or free it), over every segment of the curve."""
     from jaxcell.cli.options import probe_from
 
-    from .model import INSTRUMENT, PARAMETERS, IndentationModel, needs_compliant_probe
+    from .model import INSTRUMENT, PARAMETERS, IndentationModel, force_controlled, needs_compliant_probe, piezo_travel
 
     o = options
     values = {**PARAMETERS[o.model], **INSTRUMENT, **o.fix, **o.start}
@@ -183,13 +188,32 @@ def setup(options: FitOptions, curve: ForceCurve, *, instrument=None):
         if not (v >= 0 if name == "gamma" and name not in o.free else v > 0):
             raise ParameterError(f"{name} = {v} must be {'>= 0' if name == 'gamma' and name not in o.free else '> 0'}")
     probe, probe_info = probe_from(o, curve.meta, instrument=instrument)
+    drive = "depth"
+    if force_controlled(curve):
+        # a force-controlled hold: the instrument moved the piezo and the cantilever, a spring
+        # of 1/k in series, set the force; the model is driven so, for every segment
+        drive = "piezo"
+        piezo_travel(curve)  # ParameterError where the curve records no spring constant
+        if "probe_compliance" not in o.fix and "probe_compliance" not in o.start:
+            values["probe_compliance"] = 1.0 / (float(curve.meta["spring_constant_N_per_m"]) * 1e6)  # um/pN
     # the compliant step is compiled only where the probe may give way
-    compliant = needs_compliant_probe(o.free, values)
+    compliant = drive == "piezo" or needs_compliant_probe(o.free, values)
     if not compliant:
         del values["probe_compliance"]
     model = IndentationModel(o.model, probe, refinement=o.refinement, layer_thickness=o.layer_thickness, max_depth_step=o.max_depth_step,
-                             edge_size=o.edge_size, compliant_probe=compliant)
+                             edge_size=o.edge_size, compliant_probe=compliant, drive=drive)
     return model, values, o.free, probe_info
+
+
+def drive_info(model, values: dict) -> dict:
+    """How the fit drove the probe, for its output: ``{"drive": "depth"}`` (the measured
+    indentation), or ``{"drive": "piezo", "probe_compliance_um_per_pN": ..., "why": ...}``
+    (the piezo travel, the cantilever in series, for a curve with a force-controlled hold)."""
+    if model.drive != "piezo":
+        return {"drive": "depth"}
+    return {"drive": "piezo", "probe_compliance_um_per_pN": float(values["probe_compliance"]),
+            "why": "a force-controlled hold: the model is driven by the piezo height since contact, the cantilever a spring of "
+                   "compliance 1/k in series (probe_compliance), so the force is the model's own"}
 
 
 # ---------------------------------------------------------------- preparing the curves
@@ -322,6 +346,7 @@ class CurveFit:
     message: str = ""
     reason: str | None = None
     probe: dict = dataclasses.field(default_factory=dict)
+    drive: dict = dataclasses.field(default_factory=dict)  # ``drive_info``: how the probe was driven
     closed_form: object = None  # the closed-form half-space fit (``contact_mechanics.ModulusFit``) or None
     result: object = dataclasses.field(default=None, repr=False, compare=False)
     curve: ForceCurve | None = dataclasses.field(default=None, repr=False, compare=False)
@@ -356,6 +381,7 @@ class CurveFit:
                     "closed_form_E_ci95_high": None if cf is None else cf.ci95_E_Pa[1]})
         row.update({"rmse_pN": self.rmse_pN, "noise_pN": self.noise_pN, "baseline_noise_pN": self.baseline_noise_pN,
                     "contact_height_um": self.contact_height_um, "points": self.points,
+                    "drive": self.drive.get("drive"),
                     "converged": None if not self.fitted else self.converged,
                     "message": self.message or None, "reason": self.reason})
         return row
@@ -377,9 +403,9 @@ def _finite(x):
     return float(x) if x is not None and np.isfinite(x) else None
 
 
-def _record(item: Prepared, *, reason=None, result=None, probe=None, closed_form=None) -> CurveFit:
+def _record(item: Prepared, *, reason=None, result=None, probe=None, closed_form=None, drive=None) -> CurveFit:
     base = dict(file=item.file, path=item.path, index=item.index, position_um=item.position_um, grid_index=item.grid_index,
-                curve=item.curve, prep=item.prep, raw=item.raw, probe=dict(probe or {}), closed_form=closed_form,
+                curve=item.curve, prep=item.prep, raw=item.raw, probe=dict(probe or {}), closed_form=closed_form, drive=dict(drive or {}),
                 baseline_noise_pN=None if item.prep is None else _finite(item.prep.noise_pN),
                 contact_height_um=None if item.prep is None else _finite(item.prep.contact_height_um),
                 points=None if item.curve is None else len(item.curve))
@@ -482,11 +508,12 @@ def fit_prepared(items, options: FitOptions, *, progress=None, iterations=None, 
                 else:
                     res = fitting.fit_least_squares(residuals, values, free, method=options.method, bounds=bounds, throw=False,
                                                     progress=iterations, noise=noise)
-                record = _record(item, result=res, probe=probe_info, closed_form=closed)
+                record = _record(item, result=res, probe=probe_info, closed_form=closed, drive=drive_info(model, values))
             except Exception as exc:  # noqa: BLE001 - filtered by _failure: one bad curve never stops a batch
                 if strict or not _failure(exc):
                     raise
-                record = _record(item, reason=f"the fit failed: {_one_line(exc)}", probe=probe_info, closed_form=closed)
+                record = _record(item, reason=f"the fit failed: {_one_line(exc)}", probe=probe_info, closed_form=closed,
+                                 drive=drive_info(model, values))
         out.append(record)
         if progress is not None:
             progress(done, len(plans), record)

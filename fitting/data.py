@@ -55,9 +55,40 @@ class ForceCurve:
         return self.time_s.size
 
     def downsampled(self, n: int) -> "ForceCurve":
-        """``n`` points evenly spaced in time, by linear interpolation (for fitting)."""
-        t = np.linspace(self.time_s[0], self.time_s[-1], int(n))
+        """``n`` points by linear interpolation (for fitting): evenly spaced in time, or, for a
+        curve of several segments (``meta["segment_starts_s"]``, s from the first point), evenly
+        within each segment with each segment's start among them (the corners of the probe's
+        program kept) and each segment given a share of the points that is half its share of
+        the time and half an equal share (a short approach before a long hold keeps its shape)."""
+        t = _sample_times(self.time_s[0], self.time_s[-1], int(n), segment_starts(self.meta))
         return ForceCurve(t, np.interp(t, self.time_s, self.depth_um), np.interp(t, self.time_s, self.force_pN), dict(self.meta))
+
+
+def segment_starts(meta: dict) -> list:
+    """The segment start times (s from a curve's first point) recorded in ``meta`` (a list, or
+    the space-separated text a CSV's ``# segment_starts_s:`` line holds; a single number
+    reads back from a CSV as a float); [] if none."""
+    value = meta.get("segment_starts_s")
+    if value is None or value == "":
+        return []
+    if isinstance(value, (int, float)):
+        return [float(value)]
+    if isinstance(value, str):
+        return [float(v) for v in value.split()]
+    return [float(v) for v in value]
+
+
+def _sample_times(t0, t1, n, starts):
+    inner = sorted(t0 + s for s in starts if 0.0 < s < t1 - t0)
+    if not inner or n < 2 * (len(inner) + 1):
+        return np.linspace(t0, t1, n)
+    bounds = np.array([t0, *inner, t1])
+    share = 0.5 * np.diff(bounds) / (t1 - t0) + 0.5 / (bounds.size - 1)
+    gaps = np.maximum(1, np.round((n - 1) * share).astype(int))
+    while gaps.sum() != n - 1:  # round-off of the shares: take from or give to the largest
+        gaps[int(np.argmax(gaps))] += 1 if gaps.sum() < n - 1 else -1
+    pieces = [np.linspace(a, b, g + 1)[:-1] for a, b, g in zip(bounds[:-1], bounds[1:], gaps)]
+    return np.concatenate(pieces + [[t1]])
 
 
 def validate(time_s, depth_um, force_pN, *, source="curve"):
@@ -518,7 +549,7 @@ def _fit_contact(x, f, *, exponent=1.5, tilt=True):
 
 def preprocess(
     height_um, force_pN, time_s, *, baseline_fraction=0.5, threshold=5.0, spring_constant=None, retract=None, meta=None,
-    contact_method="threshold", tilt=True, exponent=1.5, in_contact_at_start=None,
+    contact_method="threshold", tilt=True, exponent=1.5, in_contact_at_start=None, keep_after_release=False,
 ) -> Preprocessed:
     """Approach segment (height decreasing) -> force-depth curve from first contact.
 
@@ -537,7 +568,10 @@ def preprocess(
     With the cantilever's ``spring_constant`` (N/m) the depth is the indentation: the height
     travelled since contact less the cantilever's deflection F / k. ``retract``: the segments
     after the approach, as (height, force, time), appended with the same baseline and contact
-    point up to the first point where the probe is back above the contact height.
+    point up to the first point where the probe is back above the contact height (all of them
+    with ``keep_after_release``). The curve's ``meta["deflection_reference_pN"]``: the force at
+    which the deflection correction is zero (the contact's, or 0 for the fit method), so that
+    the piezo travel since contact is ``depth + (force - deflection_reference_pN) / k``.
     """
     if contact_method not in CONTACT_METHODS:
         raise ParameterError(f"preprocess: contact_method = {contact_method!r}; expected one of {', '.join(CONTACT_METHODS)}")
@@ -594,7 +628,7 @@ def preprocess(
     if retract is not None:
         hr, fr, tr = (np.asarray(a, dtype=float) for a in retract)
         back = np.flatnonzero(hr >= h_c)
-        end = int(back[0]) + 1 if back.size else hr.size
+        end = int(back[0]) + 1 if back.size and not keep_after_release else hr.size
         h, t = np.concatenate([h, hr[:end]]), np.concatenate([t, tr[:end]])
         corrected = np.concatenate([corrected, fr[:end] - (slope * hr[:end] + offset)])
     depth = h_c - h[k:]
@@ -604,34 +638,76 @@ def preprocess(
             raise ParameterError(f"preprocess: spring_constant = {spring_constant} N/m must be > 0")
         depth = depth - (corrected[k:] - base_force) / float(spring_constant) * 1e-6  # pN / (N/m) = 1e-6 um
     keep = np.concatenate([[True], np.diff(t[k:]) > 0])
-    curve = ForceCurve(t[k:][keep] - t[k], depth[keep], corrected[k:][keep], dict(meta or {}))
+    meta = dict(meta or {})
+    if spring_constant is not None:
+        meta["deflection_reference_pN"] = float(base_force)
+    curve = ForceCurve(t[k:][keep] - t[k], depth[keep], corrected[k:][keep], meta)
     return Preprocessed(curve, float(slope), float(offset), noise, h_c, n_approach - k, int(dof), k, float(t[k]),
                         contact_method, bool(in_contact_at_start), p_used, tuple(warnings))
 
 
-SEGMENT_CHOICES = ("approach", "cycle")
+SEGMENT_CHOICES = ("approach", "cycle", "hold", "all")
+HOLD_KINDS = ("hold_height", "hold_force")
+
+
+def _segment_span(curve: Curve, segment: str) -> list:
+    """The segments of ``curve`` that ``segment`` (one of ``SEGMENT_CHOICES``) fits, from its
+    first approach on; DataError naming the file, the curve and its segments where they are
+    missing."""
+    kinds = curve.kinds
+    what = f"{curve.source}: curve {curve.index}"
+    if "approach" not in kinds:
+        raise DataError(f"{what} has no approach segment (its segments: {', '.join(kinds)})")
+    i = kinds.index("approach")
+    after = list(curve.segments[i + 1:])
+    if segment == "approach":
+        return [curve.segments[i]]
+    if segment == "cycle":
+        last = next((j for j, s in enumerate(after) if s.kind == "retract"), None)
+        if last is None:
+            raise DataError(f"{what} has no retract segment after its approach (its segments: {', '.join(kinds)}); "
+                            "--segment cycle needs one")
+        return [curve.segments[i]] + after[: last + 1]
+    if segment == "hold":
+        n = next((j for j, s in enumerate(after) if s.kind not in HOLD_KINDS), len(after))
+        if n == 0:
+            raise DataError(f"{what} has no hold after its approach (its segments: {', '.join(kinds)}); --segment hold "
+                            "needs a hold_height or hold_force segment right after the approach")
+        return [curve.segments[i]] + after[:n]
+    return [curve.segments[i]] + after
 
 
 def preprocess_curve(curve: Curve, *, segment="approach", **kwargs) -> Preprocessed:
-    """``preprocess`` applied to a loaded ``Curve``: its first approach segment
-    (``segment="approach"``), or that approach and every segment after it up to the first
-    retract, holds included (``"cycle"``), with the curve's spring constant. ``kwargs``: the
-    options of ``preprocess`` (contact_method, baseline_fraction, threshold, tilt, exponent)."""
+    """``preprocess`` applied to a loaded ``Curve`` with the curve's spring constant; the
+    points fitted depend on ``segment``:
+
+    - ``"approach"``: the first approach segment, from contact;
+    - ``"cycle"``: that approach and every segment after it up to the first retract, holds
+      included, until the probe is back above the contact height;
+    - ``"hold"``: the approach and the hold(s) (``hold_height``, ``hold_force``) right after
+      it. The approach points are fitted too, not only the hold's: the simulation runs the
+      approach anyway (it sets the cell's state at the start of the hold), and its points
+      carry the instantaneous modulus that the hold's creep or relaxation is measured against;
+    - ``"all"``: every segment in file order from the approach's contact on (holds, the
+      retract, pauses after it, further ramps), the points after the probe has left the cell
+      kept (the model's probe is then out of contact). Pauses before the approach are out of
+      contact, the cell at rest: they are not simulated.
+
+    The result's ``curve.meta`` records ``segment``, the kinds fitted (``segment_kinds``, space
+    separated), the time from the curve's first point at which each starts
+    (``segment_starts_s``), ``force_controlled`` (a ``hold_force`` segment among them: the fit
+    then drives the model by the piezo height with the cantilever as a spring in series,
+    ``fitting.model.IndentationModel``'s ``drive``), the spring constant and the force at which
+    the deflection correction is zero (``deflection_reference_pN``), so that the piezo travel
+    since contact is ``depth + (force - deflection_reference_pN) / k``. ``kwargs``: the options of
+    ``preprocess`` (contact_method, baseline_fraction, threshold, tilt, exponent)."""
     if segment not in SEGMENT_CHOICES:
-        raise ParameterError(f"load_afm: segment = {segment!r}; expected 'approach' or 'cycle'")
-    kinds = curve.kinds
-    if "approach" not in kinds:
-        raise DataError(f"{curve.source}: curve {curve.index} has no approach segment (its segments: {', '.join(kinds)})")
-    i = kinds.index("approach")
-    a = curve.segments[i]
+        raise ParameterError(f"segment = {segment!r}; expected one of {', '.join(SEGMENT_CHOICES)}")
+    span = _segment_span(curve, segment)
+    a = span[0]
     retract = None
-    if segment == "cycle":
-        after = list(curve.segments[i + 1:])
-        last = next((j for j, s in enumerate(after) if s.kind == "retract"), None)
-        if last is None:
-            raise ParameterError(f"load_afm: {curve.source!r} has no retract segment")
-        after = after[: last + 1]
-        retract = tuple(np.concatenate([getattr(s, name) for s in after]) for name in ("height_um", "force_pN", "time_s"))
+    if len(span) > 1:
+        retract = tuple(np.concatenate([getattr(s, name) for s in span[1:]]) for name in ("height_um", "force_pN", "time_s"))
     meta = {"source": curve.source, "segment": segment, "spring_constant_N_per_m": curve.spring_constant_N_per_m,
             "curve_index": curve.index}
     speed = a.speed_um_per_s if a.speed_um_per_s is not None else a.measured_speed_um_per_s
@@ -641,7 +717,17 @@ def preprocess_curve(curve: Curve, *, segment="approach", **kwargs) -> Preproces
     if curve.probe:
         meta.update(curve.probe)
     res = preprocess(a.height_um, a.force_pN, a.time_s, spring_constant=curve.spring_constant_N_per_m, retract=retract,
-                     meta=meta, in_contact_at_start=True if curve.in_contact_at_start else None, **kwargs)
+                     meta=meta, in_contact_at_start=True if curve.in_contact_at_start else None,
+                     keep_after_release=segment == "all", **kwargs)
+    t0 = res.contact_time_s
+    kinds, starts = [], []
+    for s in span:
+        if s.time_s[-1] < t0 or float(s.time_s[0]) - t0 > float(res.curve.time_s[-1]):
+            continue  # before contact, or after the probe left the cell
+        kinds.append(s.kind)
+        starts.append(max(float(s.time_s[0]) - t0, 0.0))
+    res.curve.meta.update({"segment_kinds": " ".join(kinds), "segment_starts_s": " ".join(f"{v:.10g}" for v in starts),
+                           "force_controlled": "hold_force" in kinds})
     if curve.in_contact_at_start and not any("in contact" in w for w in res.warnings):
         res = dataclasses.replace(res, warnings=tuple(curve.warnings) + res.warnings)
     return res
@@ -650,13 +736,13 @@ def preprocess_curve(curve: Curve, *, segment="approach", **kwargs) -> Preproces
 def load_afm(path, *, index=0, segment="approach", baseline_fraction=0.5, threshold=5.0, contact_method="threshold",
              tilt=True, exponent=1.5, **options) -> Preprocessed:
     """An instrument file (JPK binary or text, NanoScope text, Chiaro, or any format afmformats
-    reads): its ``index``-th curve (0 = first, in file order), the approach segment
-    (``segment="approach"``) or the approach through the retract (``"cycle"``), in um and pN
-    and preprocessed (see ``preprocess``; the depth is corrected for the cantilever deflection
+    reads): its ``index``-th curve (0 = first, in file order), the segments ``segment`` names
+    (one of ``SEGMENT_CHOICES``, see ``preprocess_curve``: ``"approach"``, ``"cycle"``,
+    ``"hold"``, ``"all"``), in um and pN and preprocessed (see ``preprocess``; the depth is corrected for the cantilever deflection
     with the file's spring constant). ``options``: as for ``load_curves`` (spring_constant,
     sensitivity_nm_per_V, speed_um_per_s)."""
     if segment not in SEGMENT_CHOICES:
-        raise ParameterError(f"load_afm: segment = {segment!r}; expected 'approach' or 'cycle'")
+        raise ParameterError(f"load_afm: segment = {segment!r}; expected one of {', '.join(SEGMENT_CHOICES)}")
     curves = load_curves(path, **options)
     if not 0 <= index < len(curves):
         raise ParameterError(f"load_afm: index = {index} but {os.fspath(path)!r} holds {len(curves)} curve(s)")

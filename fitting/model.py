@@ -1,8 +1,11 @@
 """The simulation side of a fit: which jaxcell model a force curve is compared with, and the
 residual function (simulated minus measured force, pN) over its points.
 
-The probe follows the measured depth: the program is the piecewise-linear interpolant of the
-curve's (time, depth) points, and the force is reported at the curve's times.
+The probe follows a piecewise-linear program through the curve's points, and the force is
+reported at the curve's times. The program (``IndentationModel.drive``) is either the measured
+depth (the deflection-corrected indentation) or, for a curve with a force-controlled hold, the
+piezo travel since contact, with the cantilever a spring in series (``probe_compliance`` 1/k):
+what the instrument moved, the force the model's own.
 """
 
 import dataclasses
@@ -191,6 +194,37 @@ def material(model: str, values: dict, *, scheme: str = "exponential", finite_st
     raise ParameterError(f"model = {model!r}; expected one of {sorted(PARAMETERS)}")
 
 
+#: How the probe is driven (``IndentationModel.drive``): "depth", by the measured indentation
+#: (the height travelled since contact less the deflection, ``fitting.data.preprocess``);
+#: "piezo", by the height travelled since contact itself, the cantilever (compliance 1/k, the
+#: model's ``probe_compliance``) in series between it and the cell.
+DRIVES = ("depth", "piezo")
+
+
+def piezo_travel(curve: ForceCurve) -> np.ndarray:
+    """The piezo's travel since contact (um) of a preprocessed ``curve``: its deflection-corrected
+    depth plus the deflection again, ``depth + (force - deflection_reference_pN) / k`` (the
+    inverse of ``fitting.data.preprocess``'s correction; k = ``meta["spring_constant_N_per_m"]``
+    x 1e6 pN/um). ParameterError where the curve records no spring constant."""
+    k = curve.meta.get("spring_constant_N_per_m")
+    try:
+        k = float(k)
+    except (TypeError, ValueError):
+        k = float("nan")
+    if not (np.isfinite(k) and k > 0):
+        raise ParameterError(f"{curve.meta.get('source', 'curve')}: spring_constant_N_per_m = {curve.meta.get('spring_constant_N_per_m')!r}; "
+                             "a piezo drive needs the cantilever's spring constant > 0 (N/m)")
+    ref = float(curve.meta.get("deflection_reference_pN", 0.0))
+    return np.asarray(curve.depth_um) + (np.asarray(curve.force_pN) - ref) / (k * 1e6)
+
+
+def force_controlled(curve: ForceCurve) -> bool:
+    """Whether ``curve`` holds a force-controlled segment (``meta["force_controlled"]``, set by
+    ``fitting.data.preprocess_curve``; a CSV's ``# force_controlled: True`` reads as text)."""
+    value = curve.meta.get("force_controlled", False)
+    return value is True or str(value).strip().lower() in ("true", "1", "1.0", "yes")
+
+
 def needs_compliant_probe(free, values=None) -> bool:
     """Whether a fit needs ``IndentationModel(compliant_probe=True)``: the probe compliance is among
     the ``free`` parameters or set non-zero in ``values``."""
@@ -207,7 +241,11 @@ class IndentationModel:
     (``indentation_problem``); the force converges with it at first order, and hardly
     depends on ``refinement`` then (benchmarks/studies/recovery.py edge-convergence).
     ``compliant_probe``: the probe gives way under its force (parameter ``probe_compliance``); a
-    static choice, so that models without it compile no compliant step."""
+    static choice, so that models without it compile no compliant step. ``drive`` (one of
+    ``DRIVES``): the program is the measured depth ("depth") or the piezo travel since contact
+    ("piezo", ``piezo_travel``; it needs ``compliant_probe``, with ``probe_compliance`` the
+    cantilever's 1/k: the cell is indented by the travel less 1/k x the model's force, as
+    under a force-controlled hold)."""
 
     model: str = "maxwell"
     probe: AbstractObstacle | None = None
@@ -223,10 +261,16 @@ class IndentationModel:
     adjoint: str = "forward"  # "reverse" (checkpointed) for jax.grad of a scalar loss
     edge_size: float | None = None  # um, surface elements at a flat punch's edge (indentation_problem)
     compliant_probe: bool = False  # the probe gives way by ``probe_compliance`` x its force (the parameter exists only then)
+    drive: str = "depth"  # "depth" or "piezo" (DRIVES)
 
     def __post_init__(self):
         if self.model not in PARAMETERS:
             raise ParameterError(f"model = {self.model!r}; expected one of {sorted(PARAMETERS)}")
+        if self.drive not in DRIVES:
+            raise ParameterError(f"drive = {self.drive!r}; expected one of {', '.join(DRIVES)}")
+        if self.drive == "piezo" and not self.compliant_probe:
+            raise ParameterError("drive = 'piezo' puts the cantilever in series with the cell: it needs compliant_probe=True "
+                                 "(probe_compliance = 1/k)")
         _check_extensions(self.model, self.extensions)
         if self.edge_size is not None:
             if self.layer_thickness is not None:
@@ -264,18 +308,29 @@ class IndentationModel:
     def _layer_fine_size(self, curve: ForceCurve) -> float:
         return self._layer_extent(curve) / 8.0 if self.fine_size is None else self.fine_size
 
+    def program(self, curve: ForceCurve) -> np.ndarray:
+        """The probe's program at the curve's points (um): the measured depth, or the piezo
+        travel since contact for ``drive="piezo"``."""
+        return piezo_travel(curve) if self.drive == "piezo" else np.asarray(curve.depth_um)
+
     def curve_data(self, curve: ForceCurve) -> dict:
         """The arrays of ``curve`` a simulation reads: ``times`` from its first point (s), the
-        measured ``depth`` (um), the probe ``speed`` at each point (the slope of the program
-        segment that ends there, um/s) and the measured ``force`` (pN)."""
-        return {"times": np.asarray(curve.time_s - curve.time_s[0]), "depth": np.asarray(curve.depth_um),
-                "speed": np.asarray(np.gradient(curve.depth_um, curve.time_s)), "force": np.asarray(curve.force_pN)}
+        program ``depth`` (um; ``program``), the probe ``speed`` at each point (the slope of
+        the program segment that ends there, um/s) and the measured ``force`` (pN)."""
+        program = self.program(curve)
+        return {"times": np.asarray(curve.time_s - curve.time_s[0]), "depth": program,
+                "speed": np.asarray(np.gradient(program, curve.time_s)), "force": np.asarray(curve.force_pN)}
 
     def steps(self, curve: ForceCurve) -> int:
         """The time-step bound of a simulation of ``curve``: three steps per ``max_depth_step``
-        of probe travel (room for cut-back steps: deep indentations on fine meshes reject a
-        third of theirs), four per point and 64 more."""
-        return 3 * int(np.ceil(np.sum(np.abs(np.diff(curve.depth_um))) / self.max_depth_step)) + 4 * len(curve) + 64
+        of program travel (room for cut-back steps: deep indentations on fine meshes reject a
+        third of theirs), four per point, 64 more, and the steps of the whole duration at the
+        step length that ``indent`` caps every step to (``max_depth_step`` over the program's
+        fastest speed: a slow hold after a fast approach runs at the approach's step)."""
+        program, t = self.program(curve), np.asarray(curve.time_s)
+        fastest = float(np.max(np.abs(np.diff(program)) / np.diff(t))) if len(curve) > 1 else 0.0
+        duration = float(np.ceil((t[-1] - t[0]) * fastest / self.max_depth_step))
+        return 3 * int(np.ceil(np.sum(np.abs(np.diff(program))) / self.max_depth_step)) + 4 * len(curve) + 64 + int(duration)
 
     def mesh_key(self, curve: ForceCurve):
         """What of ``curve`` the mesh depends on (hashable): nothing for a cell; a layer's
@@ -339,7 +394,8 @@ class IndentationModel:
             setup = eqx.tree_at(lambda s: s.problem, setup, problem)
             if "nucleus" in ext:
                 setup = with_nucleus(setup, v["nucleus_ratio"], fraction=nucleus)
-            # the probe gives way by c x the force the model itself gives (within each step)
+            # the probe gives way by c x the force the model itself gives (within each step); a
+            # program above the contact height (the probe off the cell) is held at contact
             depth = jnp.maximum(measured_depth + v["contact_offset"], 0.0)
             res = indent(
                 setup, LoadProgram(times, depth), times, controller=controller, dt0=1.0, adjoint=adjoint,

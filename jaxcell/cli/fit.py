@@ -43,8 +43,11 @@ def add_fit_arguments(parser, *, refinement=3, max_depth_step=0.02, curve_defaul
     parser.add_argument("--start", default="", help="initial values of free parameters, e.g. G=100,mu=20")
     parser.add_argument("--cell-radius", type=positive("cell radius"), default=None, help="um (default: the file's cell_radius_um, else 4)")
     add_probe_arguments(parser, from_file=True)
-    parser.add_argument("--segment", choices=("approach", "cycle"), default="approach",
-                        help="instrument files: fit the approach, or approach and retract (default approach)")
+    parser.add_argument("--segment", choices=("approach", "cycle", "hold", "all"), default="approach",
+                        help="instrument files: fit the approach; cycle: approach through the retract, holds included; hold: the "
+                             "approach and the hold(s) after it, both fitted; all: every segment from contact on (default "
+                             "approach). A curve with a constant-force hold is driven by the piezo height, the cantilever "
+                             "(1/k) in series, over every segment")
     parser.add_argument("--curve", type=nonnegative_int("curve"), default=curve_default,
                         help="instrument files: which curve of the file, 0 = the first (default "
                              + ("every curve" if curve_default is None else f"{curve_default}") + "; see jaxcell inspect)")
@@ -158,6 +161,10 @@ def run_one(args, options, item) -> int:
            "geometry": "cell" if args.layer_thickness is None else f"layer {args.layer_thickness} um",
            "refinement": args.refinement, **res.to_json()}
     out["params"].setdefault("probe_compliance", 0.0)  # a rigid probe: 0, not unknown
+    out["drive"] = record.drive
+    if "segment_kinds" in curve.meta:
+        out["segments"] = {"segment": curve.meta.get("segment"), "kinds": str(curve.meta.get("segment_kinds", "")).split(),
+                           "starts_s": [float(v) for v in str(curve.meta.get("segment_starts_s", "")).split()]}
     out["rmse_relative"] = res.rmse / float(np.max(np.abs(curve.force_pN))) if np.isfinite(res.rmse) else None
     out["youngs_modulus"] = {e: {"value": v, "stderr": se, "ci95": list(ci)} for e, (v, se, ci) in record.youngs.items()}
     cf = record.closed_form
@@ -186,6 +193,9 @@ def run_one(args, options, item) -> int:
                   if lo is not None else f"  {e:>12} = {v:.6g}  (3 x {e.replace('E', 'G')}, incompressible)")
     for name in sorted(set(res.values) - set(res.free)):
         print(f"  {name:>12} = {res.values[name]:.6g}  (fixed)")
+    if record.drive.get("drive") == "piezo":
+        print(f"  driven by the piezo height: a force-controlled hold, the cantilever in series (probe_compliance = 1/k = "
+              f"{record.drive['probe_compliance_um_per_pN']:.4g} um/pN)")
     if cf is not None:  # what a half-space law makes of the same approach: the start of the fit
         from fitting.batch import closed_form_start
 
