@@ -39,30 +39,33 @@ def _lee_radok_depth(times, force, G, mu, R, *, exact=False):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_force_controlled_creep_matches_lee_radok():
-    """A rigid sphere (R = 10 um) loaded in 0.05 s to F = 53 pN and held for a relaxation time
+    """A rigid sphere (R = 10 um) loaded in 0.2 s to F = 53 pN and held for a relaxation time
     on a Maxwell layer (G = 100 Pa, mu = 100 Pa s) 200 um thick, the cantilever (k = 1000
     pN/um, as stiff as the contact) in series: the piezo program is the closed-form depth plus
     F/k, the model's own force sets the indentation (``drive="piezo"``). The depth doubles its
     d^1.5 over the hold (0.1 -> 0.16 um, d/R <= 0.016, contact radius <= 1.3 um).
 
-    Tolerances: the force stays within 1.5% of F over the hold (the finite element's contact
-    stiffness against Hertz's, seen through the spring); the depth against Lee-Radok with the
-    model's own force history within 1% (Sneddon's exact sphere) and 1.5% (Hertz's d^1.5 law,
-    which differs from Sneddon's by 0.5% at d/R = 0.01): the mesh has 3 elements across the
-    contact radius, where the static Hertz test (tests/test_static_verification.py) is
-    mesh-converged to 0.2% of Sneddon, and the bonded 200 um layer is stiffer than a half-space
-    by about a/h = 0.6% in force (0.4% in depth)."""
+    Tolerances (measured: force within 0.6% of F, depth within 0.52% of Hertz's and 0.62% of
+    Sneddon's form): the force stays within 1.5% of F over the hold (the finite element's
+    contact stiffness against the closed form's, seen through the spring); the depth against
+    Lee-Radok with the model's own force history within 1%, for Hertz's d^1.5 law and for
+    Sneddon's exact sphere (the two differ by a few tenths of a percent at d/R = 0.01): the
+    mesh has 3 elements across the contact radius, where the static Hertz test
+    (tests/test_static_verification.py) is mesh-converged to 0.2% of Sneddon, and the bonded
+    200 um layer is stiffer than a half-space by about a/h = 0.6% in force (0.4% in depth).
+    About 3.5 min of CPU."""
     G, mu, R, k = 100.0, 100.0, 10.0, 1000.0  # Pa, Pa s, um, pN/um
-    F0, t_load = 16.0 / 3.0 * G * np.sqrt(R) * 0.1**1.5, 0.05
-    times = np.concatenate([np.linspace(0.0, t_load, 6), np.linspace(t_load, 1.0 + t_load, 21)[1:]])
+    F0, t_load = 16.0 / 3.0 * G * np.sqrt(R) * 0.1**1.5, 0.2
+    times = np.concatenate([np.linspace(0.0, t_load, 9), np.linspace(t_load, 1.0 + t_load, 21)[1:]])
     force = F0 * np.minimum(times / t_load, 1.0)
     depth = _lee_radok_depth(times, force, G, mu, R)
     curve = ForceCurve(times, depth, force, {"spring_constant_N_per_m": k * 1e-6, "deflection_reference_pN": 0.0,
                                              "force_controlled": True})
     assert np.allclose(piezo_travel(curve), depth + force / k, rtol=0, atol=1e-14)
     model = IndentationModel(probe=Sphere(R, R), layer_thickness=200.0, compliant_probe=True, drive="piezo",
-                             max_depth_step=0.01, contact_smoothing=0.0)
+                             contact_smoothing=0.0)
     values = {"G": G, "mu": mu, "gamma": 0.0, "probe_compliance": 1.0 / k}
     f_model = np.asarray(model.simulator(curve, values)({}))
     d_model = piezo_travel(curve) - f_model / k  # the cell's indentation: the travel less the cantilever's give
@@ -75,7 +78,7 @@ def test_force_controlled_creep_matches_lee_radok():
     print(f"depth vs Lee-Radok: Hertz {err_hertz:.4f}, Sneddon {err_exact:.4f}; creep {d_model[-1] / d_model[hold][0]:.3f}")
     assert np.max(np.abs(f_model[hold] / F0 - 1.0)) < 0.015
     assert err_exact < 0.01
-    assert err_hertz < 0.015
+    assert err_hertz < 0.01
     assert d_model[-1] / d_model[hold][0] > 1.5  # it crept: J(T) = 2 J(0)
 
 
@@ -208,3 +211,48 @@ def test_command_line_segment_hold_needs_a_hold(capsys):
     assert code == 2
     assert "fmt-jpk-fd_single_tilted-baseline-drift-mitotic_2021-01-29.jpk-force: curve 0 has no hold" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_synthetic_creep_curve_round_trip():
+    """A creep curve made by the model itself (G = 100 Pa, mu = 100 Pa s; a 10 um sphere on a
+    50 um layer; k = 1000 pN/um): a piezo program that loads to 53 pN in 0.2 s and keeps the
+    force about constant for 1 s (Lee-Radok), the model's force with 0.3 pN of noise, written
+    as an instrument ``Curve`` (baseline before contact, approach, hold_force), preprocessed
+    with ``segment="hold"`` (contact point, deflection correction) and fitted: G and mu come
+    back within their 95% intervals and within 3%, with the piezo drive chosen by the fit."""
+    from fitting.batch import FitOptions, Prepared, fit_prepared
+
+    G, mu, R, k, t_load = 100.0, 100.0, 10.0, 1000.0, 0.2
+    F0 = 16.0 / 3.0 * G * np.sqrt(R) * 0.1**1.5
+    t_in = np.concatenate([np.linspace(0.0, t_load, 6), np.linspace(t_load, 1.0 + t_load, 11)[1:]])
+    force = F0 * np.minimum(t_in / t_load, 1.0)
+    travel = _lee_radok_depth(t_in, force, G, mu, R) + force / k  # the piezo's travel since contact
+    program = ForceCurve(t_in, travel - force / k, force, {"spring_constant_N_per_m": k * 1e-6, "force_controlled": True})
+    model = IndentationModel(probe=Sphere(R, R), layer_thickness=50.0, compliant_probe=True, drive="piezo")
+    f_model = np.asarray(model.simulator(program, {"G": G, "mu": mu, "gamma": 0.0, "probe_compliance": 1.0 / k})({}))
+    rng = np.random.default_rng(7)
+    t_free = np.linspace(-0.3, 0.0, 16)[:-1]  # before contact: the same approach speed, no force
+    speed = travel[1] / t_in[1]
+    h_c = 5.0
+    t = np.concatenate([t_free, t_in]) + 0.3
+    h = h_c - np.concatenate([speed * t_free, travel])
+    f = np.concatenate([np.zeros(t_free.size), f_model]) + 0.3 * rng.standard_normal(t.size) + 40.0  # a baseline offset
+    n_approach = t_free.size + 6
+    segments = (Segment("approach", t[:n_approach], h[:n_approach], f[:n_approach], "metadata", speed),
+                Segment("hold_force", t[n_approach:], h[n_approach:], f[n_approach:], "metadata", None, F0))
+    raw = Curve(segments, k * 1e-6, "creep.synthetic")
+    prep = preprocess_curve(raw, segment="hold")
+    assert prep.contact_height_um == pytest.approx(h_c, abs=1e-12)
+    options = FitOptions(probe="sphere", probe_radius=R, layer_thickness=50.0, fix={"gamma": 0.0}, start={"G": 150.0, "mu": 50.0},
+                         segment="hold")
+    item = Prepared("creep.synthetic", "", 0, curve=prep.curve, prep=prep, instrument="creep.synthetic", raw=raw)
+    (record,) = fit_prepared([item], options, strict=True)
+    print({n: (record.values[n], record.ci95[n]) for n in ("G", "mu")}, "rmse", record.rmse_pN)
+    assert record.converged and record.drive["drive"] == "piezo" and record.row()["drive"] == "piezo"
+    assert record.values["probe_compliance"] == pytest.approx(1.0 / k, rel=1e-12)
+    for name, true in (("G", G), ("mu", mu)):
+        lo, hi = record.ci95[name]
+        assert lo <= true <= hi
+        assert record.values[name] == pytest.approx(true, rel=0.03)
+    assert record.rmse_pN == pytest.approx(0.3, rel=0.5)
