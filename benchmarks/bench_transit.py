@@ -21,11 +21,12 @@ import _common  # noqa: E402
 
 
 def run(refinement, repeats):
+    from jaxcell.flow.entry import laplace_threshold
     from jaxcell.flow.transit import transit, transit_batch
     from jaxcell.materials import maxwell
 
     dp, gamma, r_cell, r_min = 28.0, 31.0, 4.0, 2.5
-    dp_eff = dp - 2.0 * gamma * (1.0 / r_min - 1.0 / r_cell)
+    dp_eff = dp - laplace_threshold(gamma, r_min, r_cell)
     case = dict(material=maxwell(100.0 * dp_eff, 31.0), tension=gamma, pressure_drop=dp, min_radius=r_min,
                 curvature_radius=10.0 * r_cell, delta=0.1)
     common = dict(capillary_radius=6.0, cell_radius=r_cell, refinement=refinement)

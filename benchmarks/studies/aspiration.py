@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from jaxcell._config import enable_compilation_cache
+from jaxcell.flow.entry import laplace_threshold
 from jaxcell.materials import maxwell, newtonian
 from jaxcell.problems.aspiration import aspirate, aspiration_problem, critical_suction
 from jaxcell.problems.transient import StepController
@@ -40,7 +41,7 @@ def threshold():
     setup = aspiration_problem(newtonian(1.0), tension=GAMMA, refinement=4)
     kw = dict(t_end=60.0, max_steps=400, controller=StepController(rtol=1e-3, dt_max=0.5), dt0=1e-2)
     low, high, history = critical_suction(setup, 14.0, 14.5, iterations=3, **kw)
-    eq21 = 2.0 * GAMMA * (1.0 / R_PIPETTE - 1.0 / R_CELL)
+    eq21 = laplace_threshold(GAMMA, R_PIPETTE, R_CELL)
     print(json.dumps({"low_Pa": low, "high_Pa": high, "history": history, "eq_2_1_Pa": eq21}), flush=True)
 
 

@@ -147,6 +147,7 @@ def run_one(args, options, item) -> int:
     import numpy as np
 
     from fitting.batch import fit_prepared
+    from fitting.data import segment_starts
 
     from .._progress import progress_bar
 
@@ -164,7 +165,7 @@ def run_one(args, options, item) -> int:
     out["drive"] = record.drive
     if "segment_kinds" in curve.meta:
         out["segments"] = {"segment": curve.meta.get("segment"), "kinds": str(curve.meta.get("segment_kinds", "")).split(),
-                           "starts_s": [float(v) for v in str(curve.meta.get("segment_starts_s", "")).split()]}
+                           "starts_s": segment_starts(curve.meta)}
     out["rmse_relative"] = res.rmse / float(np.max(np.abs(curve.force_pN))) if np.isfinite(res.rmse) else None
     out["youngs_modulus"] = {e: {"value": v, "stderr": se, "ci95": list(ci)} for e, (v, se, ci) in record.youngs.items()}
     cf = record.closed_form
